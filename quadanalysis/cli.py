@@ -68,7 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = commands.add_parser("simulate", help="simulate one closed or open loop")
-    sim.add_argument("--controller", required=True, choices=("pid", "mpc", "smc", "open-loop"))
+    from quadanalysis.controllers.registry import CONTROLLER_NAMES
+
+    sim.add_argument("--controller", required=True, choices=(*CONTROLLER_NAMES, "open-loop"))
     sim.add_argument(
         "--scenario",
         choices=SCENARIO_NAMES,
@@ -128,23 +130,24 @@ def _progress(quiet: bool) -> Callable[[str], None] | None:
 
 
 def _load(path: str | None):
-    """Load and validate the config, including the sections other modules own, so that a bad
-    key fails here (exit 2) rather than half-way through a report."""
-    from quadanalysis.config import load_config
-    from quadanalysis.robustness import robustness_settings
+    """Load and validate the whole config (every section, every rule) before any work, so a
+    bad value fails here with the same line from every command."""
+    from quadanalysis.settings import load_settings
 
-    config = load_config(path)
-    robustness_settings(config)
-    return config
+    return load_settings(path)
 
 
 def _command_simulate(args: argparse.Namespace) -> int:
-    from quadanalysis.scenarios import get_scenario, result_metrics, run_open_loop, run_scenario
+    from quadanalysis.run_metrics import result_metrics
+    from quadanalysis.runs import Runner
+    from quadanalysis.scenarios import get_scenario
     from quadanalysis.simulate import dumps_strict
 
-    config = _load(args.config)
+    settings = _load(args.config)
     if args.csv:
         _check_output_file("--csv", args.csv)
+    runner = Runner(settings)
+    saturate = True if args.saturate else None
     if args.controller == "open-loop":
         if args.scenario not in (None, "open-loop"):
             raise UsageError(
@@ -153,31 +156,23 @@ def _command_simulate(args: argparse.Namespace) -> int:
             )
         if args.thrust is None:
             raise UsageError("--thrust U1 (N) is required with --controller open-loop")
-        result = run_open_loop(args.thrust, config, args.duration, saturate=args.saturate or None)
+        result = runner.open_loop(args.thrust, args.duration, saturate=saturate)
         metrics: dict[str, Any] = {
             "final_z": float(result.z[-1]),
             "final_z_dot": float(result.z_dot[-1]),
             "peak_thrust": float(result.peak_thrust),
         }
     else:
+        if args.thrust is not None:
+            raise UsageError(
+                f"--thrust={args.thrust:g} applies to --controller open-loop only, not to "
+                f"--controller {args.controller}"
+            )
         scenario = args.scenario or "step"
         if scenario == "open-loop":
             raise UsageError("--scenario=open-loop runs with --controller open-loop")
         spec = get_scenario(scenario)
-        result = run_scenario(scenario, args.controller, config, saturate=args.saturate or None)
-        if args.duration is not None and args.duration != spec.duration:
-            from quadanalysis.simulate import HoverPlant, simulate
-
-            result = simulate(
-                config.make_controller(args.controller),
-                spec.reference,
-                args.duration,
-                plant=HoverPlant(config.vehicle),
-                plant_step=config.simulation["plant_step"],
-                divergence_bound=config.simulation["divergence_bound"],
-                saturate=args.saturate or config.simulation["saturate"],
-                scenario=scenario,
-            )
+        result = runner.run(args.controller, spec, duration=args.duration, saturate=saturate)
         metrics = result_metrics(result, spec.kind)
     payload = {
         "controller": result.controller,
@@ -187,8 +182,8 @@ def _command_simulate(args: argparse.Namespace) -> int:
         "metrics": metrics,
         "solver_failures": result.solver_failures,
         "controller_settings": result.controller_settings,
-        "vehicle": config.vehicle.to_dict(),
-        "config_hash": config.hash,
+        "vehicle": settings.vehicle.to_dict(),
+        "config_hash": settings.hash,
     }
     text = dumps_strict(payload)
     if args.csv:
@@ -241,8 +236,9 @@ def _command_report(args: argparse.Namespace) -> int:
 
 
 def _command_stability(args: argparse.Namespace) -> int:
+    from quadanalysis.cli_format import format_stability_table
     from quadanalysis.simulate import dumps_strict
-    from quadanalysis.stability import format_stability_table, stability_summary
+    from quadanalysis.stability import stability_summary
 
     summary = stability_summary(_load(args.config))
     print(dumps_strict(summary) if args.json else format_stability_table(summary))

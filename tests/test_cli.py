@@ -97,7 +97,7 @@ def test_open_loop_free_fall(capsys) -> None:
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
-        (["simulate", "--controller", "lqr"], "--controller"),
+        (["simulate", "--controller", "dmc"], "--controller"),
         (["simulate", "--controller", "pid", "--scenario", "loop"], "--scenario"),
         (["simulate", "--controller", "open-loop"], "--thrust"),
         (["simulate", "--controller", "pid", "--duration", "-1"], "--duration"),
@@ -314,3 +314,92 @@ def test_progress_bars_redraw_in_place(capsys, monkeypatch) -> None:
     err = capsys.readouterr().err
     assert err.count("\r") == 3
     assert err.endswith("100 %\nquadanalysis: coupled ...\n")
+
+
+# --------------------------------------------------------------------------- one validation
+BAD_CONFIGS = {
+    "plant step not dividing the PID/SMC sample time": (
+        "[simulation]\nplant_step = 0.0007\n",
+        "[simulation] plant_step=0.0007",
+    ),
+    "zero MPC move weight": ("[mpc]\nr_w = 0\n", "[mpc] r_w=0"),
+    "zero SMC switching gain": ("[smc]\nKa = 0\nKb = 0\n", "[smc] Ka=0"),
+    "robustness sample time off the plant step": (
+        "[robustness]\nsample_time = 0.0015\n",
+        "[robustness] sample_time=0.0015",
+    ),
+    "unknown robustness key": ("[robustness]\nruns = 3\n", "[robustness] runs"),
+    "non-boolean report switch": ('[report]\nrobustness = "yes"\n', "[report] robustness"),
+    "negative mass": ("[vehicle]\nm = -1.0\n", "[vehicle] m"),
+    "LQR without a thrust weight": ("[lqr]\nr = 0\n", "[lqr] r=0"),
+    "LQR sample time off the plant step": ("[lqr]\ndt = 0.0105\n", "[lqr] dt=0.0105"),
+    "unknown MPC solver": ('[mpc]\nsolver = "cvx"\n', "[mpc] solver"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CONFIGS))
+def test_every_command_refuses_a_bad_config_with_the_same_line(capsys, tmp_path, case):
+    text, named = BAD_CONFIGS[case]
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    out = tmp_path / "out"
+    lines = set()
+    for argv in (
+        ["simulate", "--controller", "pid", "--duration", "1"],
+        ["stability"],
+        ["robustness", "--samples", "2"],
+        ["report", "--out", str(out), "--format", "html", "--quiet"],
+    ):
+        status, stdout, err = run(capsys, *argv, "--config", str(config))
+        assert status == 2, (argv, err)
+        assert stdout == "" and len(err.splitlines()) == 1, (argv, err)
+        lines.add(err)
+    assert len(lines) == 1, lines
+    assert named in lines.pop()
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("duration", ["5", "10", "20.5", "33"])
+def test_mpc_constraints_do_not_depend_on_the_duration(capsys, duration):
+    status, out, _ = run(capsys, "simulate", "--controller", "mpc", "--json")
+    assert status == 0
+    default = _strict(out)["controller_settings"]["constraints"]
+    status, out, _ = run(
+        capsys, "simulate", "--controller", "mpc", "--duration", duration, "--json"
+    )
+    assert status == 0
+    assert _strict(out)["controller_settings"]["constraints"] == default
+    assert default["thrust"] is None  # the paper's figures run without thrust limits
+    status, out, _ = run(capsys, "simulate", "--controller", "mpc", "--saturate", "--json")
+    assert _strict(out)["controller_settings"]["constraints"]["thrust"] is not None
+
+
+@pytest.mark.parametrize("duration", ["5", "10", "20.5"])
+def test_mpc_paper_sample_time_runs_for_any_duration(capsys, tmp_path, duration):
+    config = tmp_path / "paper.toml"
+    config.write_text('[mpc]\ndt = "paper"\n')
+    status, out, err = run(
+        capsys, "simulate", "--controller", "mpc", "--duration", duration,
+        "--config", str(config), "--json",
+    )  # fmt: skip
+    assert status == 0, err
+    payload = _strict(out)
+    assert payload["controller_settings"]["dt_mode"] == "paper"
+    dt = payload["controller_settings"]["sample_time"]
+    assert abs(dt - 0.04826) < 1e-4
+
+
+def test_lqr_simulates_with_the_contract_keys(capsys):
+    status, out, _ = run(capsys, "simulate", "--controller", "lqr", "--scenario", "step", "--json")
+    assert status == 0
+    payload = _strict(out)
+    assert payload["controller"] == "lqr" and payload["scenario"] == "step"
+    assert METRIC_KEYS <= set(payload["metrics"])
+    assert 0.0 < payload["metrics"]["settling_time"] < 20.0
+    assert payload["controller_settings"]["sample_time"] == 0.01
+
+
+def test_thrust_flag_is_refused_for_a_controller(capsys):
+    status, out, err = run(capsys, "simulate", "--controller", "pid", "--thrust", "5")
+    assert status == 2 and out == ""
+    assert "--thrust" in err and "open-loop" in err and len(err.splitlines()) == 1

@@ -50,11 +50,14 @@ def test_controller_and_simulation_sections_apply():
     assert config.simulation["divergence_bound"] == math.inf
 
 
-def test_extension_sections_are_kept_for_their_owners():
-    # [robustness] belongs to quadanalysis.robustness (validated there, and by the CLI on load)
-    config = parse_config("[robustness]\nruns = 10\n[report]\nrobustness = true\n")
-    assert config.section("robustness") == {"runs": 10}
-    assert config.section("report") == {"robustness": True}
+def test_every_section_is_validated_on_load():
+    # [robustness] and [report] are checked with the rest, so no command starts on a bad key
+    with pytest.raises(ConfigError, match=r"\[robustness\] runs is unknown"):
+        parse_config("[robustness]\nruns = 10\n")
+    config = parse_config("[robustness]\nsamples = 10\n[report]\nrobustness = false\n")
+    assert config.section("robustness") == {"samples": 10}
+    assert config.robustness.samples == 10
+    assert config.report.robustness is False
 
 
 @pytest.mark.parametrize(

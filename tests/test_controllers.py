@@ -125,7 +125,7 @@ def test_reset_restores_the_initial_state(name: str) -> None:
 
 
 def test_unknown_controller_is_a_clear_error() -> None:
-    with pytest.raises(ControllerConfigError, match="controller='lqr' is unknown"):
-        controller_class("lqr")
+    with pytest.raises(ControllerConfigError, match="controller='dmc' is unknown"):
+        controller_class("dmc")
     with pytest.raises(ControllerConfigError, match="pid"):
         make_controller("pid", PARAMS, gain=3)

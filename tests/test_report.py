@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
 
+import quadanalysis.provenance as provenance_module
 from quadanalysis import report
 from quadanalysis.config import load_config, parse_config
 from quadanalysis.report import (
@@ -74,7 +75,7 @@ def builds(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SOURCE_DATE_EPOCH", EPOCH)
         mp.setattr(report, "collect", recording_collect)
-        mp.setattr(report, "_git", fake_git)
+        mp.setattr(provenance_module, "_git", fake_git)
         config = _light_config()
         first = build_report(config, base / "a", progress=steps.append)
         second = build_report(config, base / "b")
@@ -353,7 +354,7 @@ def test_failed_build_leaves_previous_report(tmp_path, cached_collect, monkeypat
 def test_markup_in_config_is_escaped(tmp_path, cached_collect, monkeypatch):
     config = parse_config("# <script>alert('x')</script>\n", path="<script>evil</script>.toml")
     collected = copy.deepcopy(cached_collect)
-    collected[0]["provenance"] = report._provenance(config)
+    collected[0]["provenance"] = provenance_module.provenance(config)
     collected[0]["scenarios"]["step"]["pid"]["error"] = "<img src=x onerror=alert(1)>"
     monkeypatch.setattr(report, "collect", lambda c, p=None: copy.deepcopy(collected))
     build_report(config, tmp_path / "out", formats=("html",))
@@ -401,7 +402,7 @@ def test_out_dir_validation(tmp_path, cached_collect):
 
 
 def test_git_revision_read():
-    revision = report._git("rev-parse", "HEAD")
+    revision = provenance_module._git("rev-parse", "HEAD")
     assert revision is None or re.fullmatch(r"[0-9a-f]{40}", revision)
 
 
@@ -412,8 +413,8 @@ def test_robustness_timings_not_reported(results):
 
 def test_bad_source_date_epoch(tmp_path, monkeypatch):
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
-    with pytest.raises(report.ReportError, match="SOURCE_DATE_EPOCH"):
-        report._provenance(load_config(None))
+    with pytest.raises(provenance_module.ProvenanceError, match="SOURCE_DATE_EPOCH"):
+        provenance_module.provenance(load_config(None))
 
 
 def test_format_number():
@@ -430,21 +431,21 @@ def test_format_number():
 
 def test_failed_section_shown_and_numbering_kept(tmp_path, monkeypatch):
     """A controller that raises: its figure is FAILED, the others keep their numbers."""
-    import quadanalysis.scenarios as scenarios
+    import quadanalysis.study as study
+    from quadanalysis.runs import Runner
 
-    real = scenarios.run_scenario
+    real = Runner.run
 
-    def flaky(scenario, controller, config=None, **kw):
+    def flaky(self, controller, scenario, **kw):
         if controller == "mpc":
             raise RuntimeError("solver exploded <b>")
-        return real(scenario, controller, config, **kw)
+        return real(self, controller, scenario, **kw)
 
     monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
-    monkeypatch.setattr(scenarios, "run_scenario", flaky)
-    monkeypatch.setattr(report, "_stability_summary", lambda c: 1 / 0)
-    monkeypatch.setattr(report, "_stability_figures", lambda c, s: {})
-    monkeypatch.setattr(report, "_robustness", lambda module, c, p: {"verdict": {"ok": True}})
-    result = build_report(_light_config(), tmp_path / "out", formats=("html",))
+    monkeypatch.setattr(Runner, "run", flaky)
+    monkeypatch.setattr(study, "stability_evidence", lambda runner=None: 1 / 0)
+    config = parse_config(LIGHT_CONFIG + "[report]\nrobustness = false\n")
+    result = build_report(config, tmp_path / "out", formats=("html",))
     assert "stability" in result["failed_sections"] and "runs" in result["failed_sections"]
     assert "fig5" in result["failed_figures"] and "fig8" in result["failed_figures"]
     html = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")

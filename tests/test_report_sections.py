@@ -11,6 +11,7 @@ import re
 import pytest
 from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
 
+import quadanalysis.provenance as provenance_module
 from quadanalysis import report
 from quadanalysis.config import parse_config
 from quadanalysis.report import format_number
@@ -40,7 +41,7 @@ def _text(fragment: str) -> str:
 def collected():
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SOURCE_DATE_EPOCH", EPOCH)
-        mp.setattr(report, "_git", fake_git)
+        mp.setattr(provenance_module, "_git", fake_git)
         results, figures = report.collect(parse_config(LIGHT_CONFIG))
     assert results["sections"]["stability"]["status"] == "ok", results["sections"]
     assert results["sections"]["robustness"]["status"] == "ok", results["sections"]

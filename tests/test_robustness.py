@@ -197,7 +197,7 @@ def test_merged_batches_give_the_numbers_of_separate_batches() -> None:
                              sweep_points=3)  # fmt: skip
     draws = draw_uncertainties(settings, 4)
     jobs = [BatchJob(name, draws, settings) for name in ("pid", "mpc", "smc")]
-    jobs += sweep_jobs(settings)
+    jobs += sweep_jobs(settings, controllers=("pid", "mpc", "smc"))
     timings: dict[str, float] = {}
     merged = simulate_jobs(CONFIG, jobs, timings=timings)
     assert set(timings) == {"pid+smc", "mpc"}  # 2 batches for 6 jobs

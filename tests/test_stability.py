@@ -294,7 +294,7 @@ def test_lyapunov_figures(analyses):
 
 
 def test_stability_figures_entry_point(analyses):
-    figs = figures.stability_figures(analyses=analyses)
+    figs = figures.stability_figures(analyses)
     assert set(figs) == {
         "root_locus",
         "bode",

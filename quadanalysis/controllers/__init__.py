@@ -1,4 +1,6 @@
-"""Altitude controllers: PID (eq. 19), MPC (eq. 20), SMC (eq. 21), one interface.
+"""Altitude controllers: PID (eq. 19), MPC (eq. 20), SMC (eq. 21), LQR (beyond the paper),
+one interface (:mod:`~quadanalysis.controllers.base`), one registry
+(:mod:`~quadanalysis.controllers.registry`).
 
 ``make_controller(name, params, **overrides)`` builds one by name, with Table 1 defaults.
 """
@@ -12,6 +14,12 @@ from quadanalysis.controllers.base import (
     AttitudeStabilizer,
     ControllerConfigError,
 )
+from quadanalysis.controllers.registry import (
+    CONTROLLER_NAMES,
+    PAPER_CONTROLLERS,
+    REGISTRY,
+    controller_spec,
+)
 from quadanalysis.params import QuadParams
 
 __all__ = [
@@ -19,30 +27,16 @@ __all__ = [
     "AttitudeStabilizer",
     "ControllerConfigError",
     "CONTROLLER_NAMES",
+    "PAPER_CONTROLLERS",
+    "REGISTRY",
     "controller_class",
     "make_controller",
 ]
 
-CONTROLLER_NAMES = ("pid", "mpc", "smc")
-
 
 def controller_class(name: str) -> type[AltitudeController]:
-    """The class implementing controller ``name`` ("pid", "mpc" or "smc")."""
-    if name == "pid":
-        from quadanalysis.controllers.pid import PID
-
-        return PID
-    if name == "smc":
-        from quadanalysis.controllers.smc import SMC
-
-        return SMC
-    if name == "mpc":
-        from quadanalysis.controllers.mpc import MPC
-
-        return MPC
-    raise ControllerConfigError(
-        f"controller={name!r} is unknown (allowed: {', '.join(CONTROLLER_NAMES)})"
-    )
+    """The class implementing controller ``name`` (see :data:`CONTROLLER_NAMES`)."""
+    return controller_spec(name).cls
 
 
 def make_controller(name: str, params: QuadParams, **overrides: Any) -> AltitudeController:

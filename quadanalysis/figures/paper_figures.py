@@ -23,7 +23,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from quadanalysis.controllers.registry import REGISTRY
 from quadanalysis.figures.style import new_figure, style_context
+from quadanalysis.run_metrics import is_chattering
 
 __all__ = [
     "CONTROLLER_COLORS",
@@ -42,8 +44,9 @@ __all__ = [
     "overlay_figure",
 ]
 
-CONTROLLER_COLORS = {"pid": "#1f77b4", "mpc": "#2ca02c", "smc": "#d62728"}
-CONTROLLER_LABELS = {"pid": "PID", "mpc": "MPC", "smc": "SMC"}
+#: One colour per controller in every figure, from the registry.
+CONTROLLER_COLORS = {name: spec.colour for name, spec in REGISTRY.items()}
+CONTROLLER_LABELS = {name: spec.label for name, spec in REGISTRY.items()}
 ALTITUDE_LABEL = "altitude h = −z (m, up)"
 CLIMB_RATE_LABEL = "climb rate −ż (m/s, up)"
 ERROR_LABEL = "tracking error h − h_d (m)"
@@ -55,7 +58,6 @@ DIVERGED_COLOR = "#c00000"
 #: Window of the moving average / envelope used for chattering thrust, s.
 CHATTER_WINDOW = 0.05
 #: Direction reversals of U1 per second above which the thrust counts as chattering.
-_CHATTER_REVERSALS_PER_SECOND = 50.0
 #: Points per curve kept for plotting (smooth signals are decimated to about this many).
 _MAX_POINTS = 2500
 
@@ -67,30 +69,6 @@ def _stride(n: int) -> int:
 def _decimated(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     step = _stride(t.size)
     return t[::step], y[::step]
-
-
-def is_chattering(result: Any) -> bool:
-    """Whether the applied thrust of ``result`` reverses direction more than 50 times a second.
-
-    Parameters
-    ----------
-    result : SimulationResult
-        A single run.
-
-    Returns
-    -------
-    bool
-    """
-    u1 = np.asarray(result.u1, dtype=float)
-    t = np.asarray(result.t, dtype=float)
-    finite = np.isfinite(u1)
-    u1, t = u1[finite], t[finite]
-    if u1.size < 3 or t[-1] <= t[0]:
-        return False
-    steps = np.diff(u1)
-    steps = steps[steps != 0.0]
-    reversals = np.count_nonzero(np.signbit(steps[1:]) != np.signbit(steps[:-1]))
-    return reversals / (t[-1] - t[0]) > _CHATTER_REVERSALS_PER_SECOND
 
 
 def chatter_note(result: Any) -> str | None:

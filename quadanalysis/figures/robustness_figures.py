@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY
 from quadanalysis.figures.style import new_figure, style_context
 
 __all__ = [
@@ -22,8 +23,9 @@ __all__ = [
     "robustness_figures",
 ]
 
-_ORDER = ("pid", "mpc", "smc")
-_COLORS = {"pid": "#1f77b4", "mpc": "#d62728", "smc": "#2ca02c"}
+_ORDER = CONTROLLER_NAMES
+#: One colour per controller in every figure, from the registry.
+_COLORS = {name: spec.colour for name, spec in REGISTRY.items()}
 _LABELS = {
     "settling_time": "settling time [s]",
     "overshoot_pct": "overshoot [%]",

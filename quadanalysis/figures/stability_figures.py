@@ -5,8 +5,8 @@ Every function takes objects computed by :mod:`quadanalysis.stability` and retur
 :mod:`quadanalysis.figures.style`). The marked artists carry a ``gid`` (for example
 ``"k1-marker"`` on the root locus) so that tests and the report can find them.
 
-:func:`stability_figures` is the report's entry point: it runs
-:func:`quadanalysis.stability.stability_analyses` once and draws every figure.
+:func:`stability_figures` is the report's entry point: it draws every figure of one
+:class:`~quadanalysis.stability.StabilityEvidence` (computed once by the study).
 """
 
 from __future__ import annotations
@@ -17,15 +17,13 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from quadanalysis.config import Config
 from quadanalysis.figures.style import new_figure, style_context
 from quadanalysis.stability import (
     MPCStability,
     PIDStability,
     RootLocusData,
     SMCStability,
-    StabilityAnalyses,
-    stability_analyses,
+    StabilityEvidence,
 )
 
 __all__ = [
@@ -410,30 +408,32 @@ def smc_lyapunov_figure(smc: SMCStability) -> Figure:
     return fig
 
 
-def stability_figures(
-    config: Config | None = None, analyses: StabilityAnalyses | None = None
-) -> dict[str, Figure]:
-    """Every stability figure, keyed by a stable name.
+def stability_figures(evidence: StabilityEvidence) -> dict[str, Figure]:
+    """Every stability figure of ``evidence``, keyed by a stable name.
 
     Parameters
     ----------
-    config : Config, optional
-        Used when ``analyses`` is not given (default: the paper's set-up).
-    analyses : StabilityAnalyses, optional
-        Computed objects to plot (from :func:`quadanalysis.stability.stability_analyses`).
+    evidence : StabilityEvidence
+        From :func:`quadanalysis.stability.stability_evidence`.
 
     Returns
     -------
     dict of str to Figure
         ``root_locus``, ``bode``, ``nyquist``, ``pole_zero``, ``mpc_lyapunov``,
-        ``smc_lyapunov``.
+        ``smc_lyapunov`` (those whose controller has evidence).
     """
-    analyses = stability_analyses(config) if analyses is None else analyses
-    return {
-        "root_locus": root_locus_figure(analyses.pid.root_locus),
-        "bode": bode_figure(analyses.pid),
-        "nyquist": nyquist_figure(analyses.pid),
-        "pole_zero": pole_zero_figure(analyses.pid, analyses.smc, analyses.mpc),
-        "mpc_lyapunov": mpc_lyapunov_figure(analyses.mpc),
-        "smc_lyapunov": smc_lyapunov_figure(analyses.smc),
-    }
+    pid = evidence.controllers.get("pid")
+    mpc = evidence.controllers.get("mpc")
+    smc = evidence.controllers.get("smc")
+    out: dict[str, Figure] = {}
+    if pid is not None:
+        out["root_locus"] = root_locus_figure(pid.root_locus)
+        out["bode"] = bode_figure(pid)
+        out["nyquist"] = nyquist_figure(pid)
+    if pid is not None and smc is not None and mpc is not None:
+        out["pole_zero"] = pole_zero_figure(pid, smc, mpc)
+    if mpc is not None:
+        out["mpc_lyapunov"] = mpc_lyapunov_figure(mpc)
+    if smc is not None:
+        out["smc_lyapunov"] = smc_lyapunov_figure(smc)
+    return out

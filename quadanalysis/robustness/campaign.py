@@ -32,9 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from quadanalysis.config import Config
-from quadanalysis.controllers import CONTROLLER_NAMES
 from quadanalysis.controllers.base import AltitudeController
+from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY
 from quadanalysis.metrics import response_metrics
 from quadanalysis.references import Step
 from quadanalysis.robustness.plants import UncertainHoverPlant
@@ -45,7 +44,9 @@ from quadanalysis.robustness.wrappers import (
     NoisyMeasurement,
     StackedControllers,
 )
-from quadanalysis.simulate import SimulationResult, simulate
+from quadanalysis.runs import Runner, as_runner
+from quadanalysis.scenarios import Scenario
+from quadanalysis.simulate import SimulationResult
 
 __all__ = [
     "Draws",
@@ -189,9 +190,11 @@ def draw_uncertainties(
     )
 
 
-def build_plant(config: Config, draws: Draws, settings: RobustnessSettings) -> UncertainHoverPlant:
+def build_plant(
+    config: Runner | Any, draws: Draws, settings: RobustnessSettings
+) -> UncertainHoverPlant:
     """The batch plant for ``draws`` (the lag state only if some run has τ > 0)."""
-    vehicle = config.vehicle
+    vehicle = as_runner(config).settings.vehicle
     lag = draws.motor_lag if np.any(draws.motor_lag > 0.0) else None
     return UncertainHoverPlant(
         vehicle,
@@ -206,7 +209,7 @@ def build_plant(config: Config, draws: Draws, settings: RobustnessSettings) -> U
 
 
 def build_controller(
-    config: Config,
+    config: Runner | Any,
     name: str,
     draws: Draws,
     settings: RobustnessSettings,
@@ -221,9 +224,9 @@ def build_controller(
     design Δt. The noise wrapper is added only if some run has a noise scale > 0; ``streams``
     (same seed) shares its generators with other wrappers of a stacked batch.
     """
-    if settings.sample_time is not None and name in ("pid", "smc"):
+    if settings.sample_time is not None and REGISTRY[name].sample_time_overridable:
         overrides.setdefault("dt", settings.sample_time)
-    law = config.make_controller(name, **overrides)
+    law = as_runner(config).controller(name, saturate=_saturates(settings), fresh=True, **overrides)
     if settings.enabled("delay") and settings.delay_samples > 0:
         law = DelayedOutput(law, settings.delay_samples)
     scale = draws.noise_scale
@@ -254,33 +257,40 @@ def progress_bar(fraction: float, width: int = 24) -> str:
     return f"[{'#' * filled}{'-' * (width - filled)}] {round(100 * fraction):3d} %"
 
 
+def robustness_scenario(settings: RobustnessSettings) -> Scenario:
+    """The campaign's step: a climb of ``step_height`` over ``duration``."""
+    return Scenario(
+        name="robustness-step",
+        duration=settings.duration,
+        reference=_reference(settings),
+        kind="step",
+        figures={},
+        description=f"{settings.step_height:g} m climb, {settings.duration:g} s (robustness)",
+    )
+
+
 def _simulate(
-    config: Config,
+    config: Runner | Any,
     law: AltitudeController,
     plant: UncertainHoverPlant,
     settings: RobustnessSettings,
     batch_size: int | None,
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
-    sim = config.simulation
-    return simulate(
+    return as_runner(config).run(
         law,
-        _reference(settings),
-        settings.duration,
+        robustness_scenario(settings),
         plant=plant,
         x0=plant.initial_state(),
         batch_size=batch_size,
-        plant_step=sim["plant_step"],
         record_step=settings.record_step,
         saturate=_saturates(settings),
-        divergence_bound=sim["divergence_bound"],
-        scenario="robustness-step",
         progress=progress,
     )
 
 
 def simulate_draws(
-    config: Config,
+    config: Runner | Any,
     name: str,
     draws: Draws,
     settings: RobustnessSettings,
@@ -293,6 +303,7 @@ def simulate_draws(
     ``single=True`` (one draw only) uses the engine's single-run path instead: the same run,
     for checking that batches and single runs agree.
     """
+    config = as_runner(config)
     plant = build_plant(config, draws, settings)
     if single:
         if len(draws) != 1:
@@ -344,7 +355,7 @@ def _controller_key(job: BatchJob) -> tuple:
     return (
         job.name,
         repr(sorted(job.overrides.items())),
-        s.sample_time if job.name in ("pid", "smc") else None,
+        s.sample_time if REGISTRY[job.name].sample_time_overridable else None,
         s.delay_samples if s.enabled("delay") else 0,
         (s.noise_z, s.noise_z_dot, s.seed) if noise else None,
     )
@@ -389,7 +400,7 @@ def split_result(
 
 
 def simulate_jobs(
-    config: Config,
+    config: Runner | Any,
     jobs: Sequence[BatchJob],
     *,
     stack_limit: int = STACK_LIMIT,
@@ -420,6 +431,8 @@ def simulate_jobs(
         One per job, in order: batch results of ``len(job.draws)`` runs.
     """
     import time
+
+    config = as_runner(config)
 
     groups: dict[tuple, dict[tuple, list[int]]] = {}
     for i, job in enumerate(jobs):
@@ -616,7 +629,7 @@ def monte_carlo_summary(
 
 
 def monte_carlo(
-    config: Config,
+    config: Runner | Any,
     settings: RobustnessSettings,
     samples: int,
     *,

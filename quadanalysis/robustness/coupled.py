@@ -31,14 +31,15 @@ from typing import Any
 import numpy as np
 
 from quadanalysis.attitude import PDAttitude
-from quadanalysis.config import Config
-from quadanalysis.controllers import CONTROLLER_NAMES
 from quadanalysis.controllers.base import AltitudeController
+from quadanalysis.controllers.registry import CONTROLLER_NAMES
 from quadanalysis.references import Step
 from quadanalysis.robustness.plants import DisturbedFullPlant
 from quadanalysis.robustness.settings import RobustnessSettings
 from quadanalysis.robustness.wrappers import MultiRate, StackedControllers
-from quadanalysis.simulate import SimulationResult, simulate
+from quadanalysis.runs import Runner, as_runner
+from quadanalysis.scenarios import Scenario
+from quadanalysis.simulate import SimulationResult
 
 __all__ = [
     "coupled_controller",
@@ -50,14 +51,29 @@ __all__ = [
 
 
 def coupled_controller(
-    config: Config, name: str, attitude: PDAttitude, **overrides: Any
+    config: Runner | Any, name: str, attitude: PDAttitude, **overrides: Any
 ) -> AltitudeController:
     """Controller ``name`` with ``attitude`` for U2..U4, sampled at the plant step."""
-    law = config.make_controller(name, attitude=attitude, **overrides)
-    plant_step = config.simulation["plant_step"]
+    runner = as_runner(config)
+    saturate = overrides.pop("saturate", None)
+    law = runner.controller(name, attitude=attitude, saturate=saturate, fresh=True, **overrides)
+    plant_step = runner.settings.simulation.plant_step
     if abs(law.sample_time - plant_step) > 1e-12:
         law = MultiRate(law, plant_step)
     return law
+
+
+def coupled_scenario(duration: float, reference: Any = None) -> Scenario:
+    """Hold the initial altitude (or follow ``reference``) for ``duration`` s on the 6-DOF
+    model."""
+    return Scenario(
+        name="robustness-coupled",
+        duration=duration,
+        reference=Step(final=0.0) if reference is None else reference,
+        kind="step",
+        figures={},
+        description=f"6-DOF recovery from a tilt or torque pulse, {duration:g} s",
+    )
 
 
 def coupled_cases(settings: RobustnessSettings) -> dict[str, dict[str, float]]:
@@ -83,7 +99,7 @@ def coupled_cases(settings: RobustnessSettings) -> dict[str, dict[str, float]]:
 
 
 def coupled_run(
-    config: Config,
+    config: Runner | Any,
     name: str,
     settings: RobustnessSettings,
     *,
@@ -95,29 +111,24 @@ def coupled_run(
     run_duration: float | None = None,
 ) -> SimulationResult:
     """One 6-DOF run of controller ``name`` from roll ``phi0`` (rad) with a torque pulse."""
-    vehicle = config.vehicle
+    runner = as_runner(config)
+    vehicle = runner.settings.vehicle
     attitude = PDAttitude(vehicle, settings.attitude_natural_frequency, settings.attitude_damping)
-    law = coupled_controller(config, name, attitude)
+    saturate = settings.saturate and settings.enabled("saturation")
+    law = coupled_controller(runner, name, attitude, saturate=saturate)
     plant = DisturbedFullPlant(vehicle, torque=torque, start=start, duration=duration)
     x0 = np.zeros(12)
     x0[0] = phi0
-    sim = config.simulation
-    return simulate(
-        law,
-        Step(final=0.0) if reference is None else reference,
-        settings.coupled_duration if run_duration is None else run_duration,
-        plant=plant,
-        x0=x0,
-        plant_step=sim["plant_step"],
-        record_step=settings.record_step,
-        saturate=settings.saturate and settings.enabled("saturation"),
-        divergence_bound=sim["divergence_bound"],
-        scenario="robustness-coupled",
+    scenario = coupled_scenario(
+        settings.coupled_duration if run_duration is None else run_duration, reference
+    )
+    return runner.run(
+        law, scenario, plant=plant, x0=x0, record_step=settings.record_step, saturate=saturate
     )
 
 
 def coupled_batch(
-    config: Config,
+    config: Runner | Any,
     settings: RobustnessSettings,
     names: tuple[str, ...],
     cases: dict[str, dict[str, float]],
@@ -127,10 +138,15 @@ def coupled_batch(
     Each run is the :func:`coupled_run` of its case (``cases`` as :func:`coupled_cases`
     gives them), with the controllers stacked side by side on one shared stabilizer.
     """
-    vehicle = config.vehicle
+    runner = as_runner(config)
+    vehicle = runner.settings.vehicle
     attitude = PDAttitude(vehicle, settings.attitude_natural_frequency, settings.attitude_damping)
+    saturate = settings.saturate and settings.enabled("saturation")
     specs = list(cases.values())
-    parts = [(coupled_controller(config, name, attitude), len(specs)) for name in names]
+    parts = [
+        (coupled_controller(runner, name, attitude, saturate=saturate), len(specs))
+        for name in names
+    ]
     law = parts[0][0] if len(parts) == 1 else StackedControllers(parts)
     runs = [spec for _ in names for spec in specs]
     plant = DisturbedFullPlant(
@@ -141,19 +157,14 @@ def coupled_batch(
     )
     x0 = np.zeros((len(runs), 12))
     x0[:, 0] = [spec["phi0"] for spec in runs]
-    sim = config.simulation
-    result = simulate(
+    result = runner.run(
         law,
-        Step(final=0.0),
-        settings.coupled_duration,
+        coupled_scenario(settings.coupled_duration),
         plant=plant,
         x0=x0,
         batch_size=len(runs),
-        plant_step=sim["plant_step"],
         record_step=settings.record_step,
-        saturate=settings.saturate and settings.enabled("saturation"),
-        divergence_bound=sim["divergence_bound"],
-        scenario="robustness-coupled",
+        saturate=saturate,
     )
     keys = [(name, case) for name in names for case in cases]
     return {key: result.run(i) for i, key in enumerate(keys)}
@@ -177,7 +188,7 @@ def _case_metrics(result: SimulationResult, band: float) -> dict[str, Any]:
 
 
 def coupled_study(
-    config: Config,
+    config: Runner | Any,
     settings: RobustnessSettings,
     *,
     controllers: tuple[str, ...] = CONTROLLER_NAMES,
@@ -198,10 +209,11 @@ def coupled_study(
         with ``keep_series`` the decimated series
         ``t`` (s), ``altitude_error`` (m, h − h_d) and ``roll_deg`` for the figures.
     """
+    config = as_runner(config)
     cases = coupled_cases(settings)
     band = 0.01
     attitude = PDAttitude(
-        config.vehicle, settings.attitude_natural_frequency, settings.attitude_damping
+        config.settings.vehicle, settings.attitude_natural_frequency, settings.attitude_damping
     )
     out: dict[str, Any] = {
         "cases": {k: dict(v) for k, v in cases.items()},

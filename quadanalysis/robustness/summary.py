@@ -33,12 +33,13 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from quadanalysis.config import Config, load_config
-from quadanalysis.controllers import CONTROLLER_NAMES
+from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.robustness.campaign import monte_carlo_jobs, monte_carlo_summary, simulate_jobs
 from quadanalysis.robustness.coupled import coupled_study
 from quadanalysis.robustness.settings import RobustnessSettings, robustness_settings
 from quadanalysis.robustness.sweeps import pid_stability_sweeps, sweep_jobs, sweep_tables
+from quadanalysis.runs import Runner, as_runner
+from quadanalysis.settings import Settings
 from quadanalysis.simulate import _jsonable
 
 __all__ = ["run_campaign", "robustness_summary", "robustness_verdict", "format_campaign"]
@@ -47,7 +48,7 @@ Progress = Callable[[str], None] | None
 
 
 def run_campaign(
-    config: Config | None = None,
+    config: Settings | Runner | None = None,
     samples: int | None = None,
     progress: Progress = None,
     *,
@@ -79,27 +80,27 @@ def run_campaign(
     ValueError
         For an invalid ``[robustness]`` key or value (the message names it).
     """
-    config = config if config is not None else load_config(None)
-    settings = robustness_settings(config)
+    runner = as_runner(config)
+    settings = robustness_settings(runner.settings)
     samples = settings.samples if samples is None else samples
-    return _campaign(config, settings, samples, progress, sweeps, coupled, controllers)
+    return _campaign(runner, settings, samples, progress, sweeps, coupled, controllers)
 
 
 def robustness_summary(
-    config: Config | None = None,
+    config: Settings | Runner | None = None,
     samples: int | None = None,
     progress: Progress = None,
     **options: Any,
 ) -> dict[str, Any]:
     """:func:`run_campaign` for the report: ``samples`` defaults to ``report_samples`` (200)."""
-    config = config if config is not None else load_config(None)
-    settings = robustness_settings(config)
+    runner = as_runner(config)
+    settings = robustness_settings(runner.settings)
     samples = settings.report_samples if samples is None else samples
-    return run_campaign(config, samples, progress, **options)
+    return run_campaign(runner, samples, progress, **options)
 
 
 def _campaign(
-    config: Config,
+    config: Runner,
     settings: RobustnessSettings,
     samples: int,
     progress: Progress,
@@ -153,14 +154,15 @@ def _campaign(
     return _jsonable(out)
 
 
-def _theory(config: Config) -> dict[str, Any]:
+def _theory(runner: Runner) -> dict[str, Any]:
     """Closed-form limits to read the sweeps against (no saturation unless stated)."""
-    m, g = config.vehicle.m, config.vehicle.g
-    smc = config.make_controller("smc")
-    pid = config.make_controller("pid")
+    vehicle = runner.settings.vehicle
+    m, g = vehicle.m, vehicle.g
+    smc = runner.controller("smc")
+    pid = runner.controller("pid")
     return {
-        "thrust_capacity_force": config.vehicle.U1_max - m * g,
-        "thrust_capacity_mass_ratio": config.vehicle.U1_max / (m * g),
+        "thrust_capacity_force": vehicle.U1_max - m * g,
+        "thrust_capacity_mass_ratio": vehicle.U1_max / (m * g),
         "smc_disturbance_force": smc.Ka * m,
         "smc_mass_ratio": (smc.Ka + g) / g,
         "pid_mass_bound": pid.Kd * pid.Kp / pid.Ki,
@@ -185,13 +187,15 @@ def _reach(entry: dict[str, Any] | None) -> float:
 def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
     """The computed verdict on "SMC is the most robust" from a campaign's data.
 
-    SMC counts as the most robust when no other controller beats it on any measure (ties
-    allowed) and it is strictly better on at least one. Measures: the Monte-Carlo success rate;
-    each sweep's first-failure distance from nominal (both sides for the mass); the 6-DOF
-    tilt-induced altitude loss of each case (loss minus the controller's level-hover loss).
+    SMC counts as the most robust when no other of the paper's three controllers beats it on
+    any measure (ties allowed) and it is strictly better on at least one: the claim compares the
+    paper's controllers, so baselines beyond the paper (the LQR) are not in it. Measures: the
+    Monte-Carlo success rate; each sweep's first-failure distance from nominal (both sides for
+    the mass); the 6-DOF tilt-induced altitude loss of each case (loss minus the controller's
+    level-hover loss).
     """
     summary = data["summary"]
-    names = [n for n in CONTROLLER_NAMES if n in summary]
+    names = [n for n in PAPER_CONTROLLERS if n in summary]
     comparisons: dict[str, Any] = {}
     rates = {n: summary[n]["success_rate"] for n in names}
     comparisons["success_rate"] = {"values": rates, "higher_is_better": True}
@@ -238,7 +242,8 @@ def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
             "peak_thrust_median": summary[n]["peak_thrust"]["median"],
             "time_at_limit_median": summary[n]["time_at_limit"]["median"],
         }
-        for n in names
+        for n in CONTROLLER_NAMES
+        if n in summary
     }
     return {
         "smc_most_robust": verdict,

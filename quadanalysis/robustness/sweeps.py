@@ -24,8 +24,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from quadanalysis.config import Config
-from quadanalysis.controllers import CONTROLLER_NAMES
+from quadanalysis.controllers.registry import CONTROLLER_NAMES
 from quadanalysis.references import Step
 from quadanalysis.robustness.campaign import (
     STACK_LIMIT,
@@ -37,7 +36,9 @@ from quadanalysis.robustness.campaign import (
     simulate_jobs,
 )
 from quadanalysis.robustness.settings import RobustnessSettings
-from quadanalysis.simulate import HoverPlant, SimulationResult, simulate
+from quadanalysis.runs import Runner, as_runner
+from quadanalysis.scenarios import Scenario
+from quadanalysis.simulate import HoverPlant, SimulationResult
 
 __all__ = [
     "SWEEPS",
@@ -175,7 +176,7 @@ def sweep_tables(
 
 
 def run_sweeps(
-    config: Config,
+    config: Runner | Any,
     settings: RobustnessSettings,
     *,
     controllers: tuple[str, ...] = CONTROLLER_NAMES,
@@ -290,7 +291,7 @@ def _growing(t: np.ndarray, error: np.ndarray, diverged: np.ndarray) -> np.ndarr
 
 
 def pid_stability_sweeps(
-    config: Config,
+    config: Runner | Any,
     *,
     span: float = 0.1,
     points: int = 21,
@@ -313,8 +314,9 @@ def pid_stability_sweeps(
         ``first_unstable`` (smallest unstable grid value), ``relative_error`` of that against
         ``analytic``; for the lag also ``numpy_roots``.
     """
-    vehicle = config.vehicle
-    pid = config.make_controller("pid")
+    runner = as_runner(config)
+    vehicle = runner.settings.vehicle
+    pid = runner.controller("pid")
     kp, ki, kd = pid.Kp, pid.Ki, pid.Kd
     out: dict[str, Any] = {"gains": {"Kp": kp, "Ki": ki, "Kd": kd}}
     relative = np.linspace(-span, span, points)
@@ -322,15 +324,15 @@ def pid_stability_sweeps(
     # mass
     bound = pid_mass_bound(kp, ki, kd)
     masses = bound * (1.0 + relative)
-    law = config.make_controller("pid", dt=mass_dt)
-    result = simulate(
+    law = runner.controller("pid", dt=mass_dt)
+    result = runner.run(
         law,
-        Step(final=-1.0),
-        mass_duration,
+        _bound_scenario(mass_duration),
         plant=HoverPlant(vehicle, mass=masses),
         batch_size=masses.size,
         plant_step=mass_dt,
         record_step=max(mass_dt, 0.1),
+        saturate=False,
         divergence_bound=1e9,
     )
     unstable = _growing(result.t, result.z - result.z_ref, np.asarray(result.diverged))
@@ -342,19 +344,19 @@ def pid_stability_sweeps(
     # motor lag at the nominal mass
     tau_bound = pid_lag_bound(vehicle.m, kp, ki, kd)
     taus = tau_bound * (1.0 + relative)
-    law = config.make_controller("pid", dt=lag_dt)
+    law = runner.controller("pid", dt=lag_dt)
     from quadanalysis.robustness.plants import UncertainHoverPlant
 
     plant = UncertainHoverPlant(vehicle, motor_lag=taus)
-    result = simulate(
+    result = runner.run(
         law,
-        Step(final=-1.0),
-        lag_duration,
+        _bound_scenario(lag_duration),
         plant=plant,
         x0=plant.initial_state(),
         batch_size=taus.size,
         plant_step=lag_dt,
         record_step=max(lag_dt, 0.01),
+        saturate=False,
         divergence_bound=1e9,
     )
     unstable = _growing(result.t, result.z - result.z_ref, np.asarray(result.diverged))
@@ -367,6 +369,18 @@ def pid_stability_sweeps(
     entry["numpy_roots"] = pid_lag_bound_roots(vehicle.m, kp, ki, kd)
     out["motor_lag"] = entry
     return out
+
+
+def _bound_scenario(duration: float) -> Scenario:
+    """A 1 m climb held for ``duration`` s, unsaturated (the stability-bound sweeps)."""
+    return Scenario(
+        name="",
+        duration=duration,
+        reference=Step(final=-1.0),
+        kind="step",
+        figures={},
+        description=f"1 m climb, {duration:g} s, no thrust limits (stability bounds)",
+    )
 
 
 def _bound_entry(

@@ -1,0 +1,376 @@
+"""Settings: a TOML config file validated once into one typed, frozen :class:`Settings`.
+
+Example::
+
+    [vehicle]
+    preset = "os4-ii"     # or any field of QuadParams: m = 1.0
+    [pid]
+    Kp = 10.0
+    [mpc]
+    dt = "paper"          # the sample time whose Hessian condition number is the paper's 2.04e4
+    [smc]
+    switching = "tanh"
+    boundary_layer = 0.05
+    [simulation]
+    plant_step = 0.001
+
+Every command loads its config through :func:`load_settings`, which checks the whole file —
+every section, the controllers' values (by building each controller once: their constructors
+hold the rules), and the cross-field rules below — before any work is done and before anything
+is written. A value any command would refuse is refused by all, with the same one line
+naming ``[section] key``, the value and what is allowed (:class:`ConfigError`).
+
+Cross-field rules (here and nowhere else):
+
+* Each controller's sample time, and ``[robustness] sample_time``, is a whole multiple of
+  ``[simulation] plant_step`` — except a *derived* sample time (``[mpc] dt = "paper"``,
+  Δt ≈ 0.04826 s), for which the run path picks the largest plant step not above the
+  configured one that divides it.
+* Weights and gains the theory needs positive: ``[mpc] r_w > 0`` (the Hessian
+  ΦᵀΦ + r_w I of eq. (20) is singular for Nc > rank Φ otherwise), ``[smc] Ka > 0`` (finite-time
+  reaching, eq. (25)).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from collections.abc import Iterator, Mapping
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY, build_controller
+from quadanalysis.params import PRESETS, QuadParams
+from quadanalysis.settings.errors import ConfigError
+from quadanalysis.settings.robustness import RobustnessSettings, robustness_settings
+
+__all__ = [
+    "ConfigError",
+    "ReportSettings",
+    "RobustnessSettings",
+    "Settings",
+    "SimulationSettings",
+    "SIMULATION_KEYS",
+    "load_settings",
+    "parse_settings",
+]
+
+
+@dataclass(frozen=True, eq=False)  # compared as a mapping, as the older dict was
+class SimulationSettings(Mapping):
+    """``[simulation]``: engine settings.
+
+    A read-only mapping too (``settings.simulation["plant_step"]``), as the older
+    ``Config.simulation`` dict was.
+
+    Attributes
+    ----------
+    plant_step : float
+        RK4 step of the plant, s.
+    divergence_bound : float
+        |z − z_d| beyond which a run is diverged, m (inf: only a non-finite state).
+    saturate : bool
+        Clamp 0 ≤ U1 ≤ U1_max (the paper's figures run without).
+    """
+
+    plant_step: float = 1e-3
+    divergence_bound: float = 100.0
+    saturate: bool = False
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._keys():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._keys())
+
+    def __len__(self) -> int:
+        return len(self._keys())
+
+    @classmethod
+    def _keys(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+#: Simulation settings and their defaults (the keys of ``[simulation]``).
+SIMULATION_KEYS: dict[str, Any] = asdict(SimulationSettings())
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    """``[report]``.
+
+    Attributes
+    ----------
+    robustness : bool
+        Include the robustness study (the slowest part of the build).
+    """
+
+    robustness: bool = True
+
+
+def _default_controllers() -> dict[str, Any]:
+    return {name: spec.settings_class() for name, spec in REGISTRY.items()}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """One validated configuration: everything a command needs, checked once.
+
+    Attributes
+    ----------
+    vehicle : QuadParams
+        The vehicle (preset and overrides applied).
+    vehicle_preset : str
+    simulation : SimulationSettings
+    controllers : dict
+        Controller name → its settings dataclass (registry order).
+    report : ReportSettings
+    robustness : RobustnessSettings
+    source : str
+        The TOML text ("" for the defaults), for provenance.
+    path : str or None
+    """
+
+    vehicle: QuadParams = field(default_factory=QuadParams)
+    vehicle_preset: str = "os4"
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    controllers: dict[str, Any] = field(default_factory=_default_controllers)
+    report: ReportSettings = field(default_factory=ReportSettings)
+    robustness: RobustnessSettings = field(default_factory=RobustnessSettings)
+    source: str = ""
+    path: str | None = None
+    #: The keys each section set explicitly, as read (for provenance and error blame).
+    given: dict[str, dict[str, Any]] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of the config text (of "" for the defaults), first 16 hex digits."""
+        return hashlib.sha256(self.source.encode("utf-8")).hexdigest()[:16]
+
+    def controller_settings(self, name: str) -> Any:
+        """The settings dataclass of controller ``name``."""
+        return self.controllers[name]
+
+    def controller_overrides(self, name: str) -> dict[str, Any]:
+        """The keys of ``[name]`` the config file set (a copy)."""
+        return dict(self.given.get(name, {}))
+
+    def make_controller(self, name: str, **extra: Any):
+        """A new controller ``name`` with this vehicle and settings (``extra`` overrides).
+
+        Runs should get their controllers from :class:`quadanalysis.runs.Runner`, which
+        builds each distinct setting once.
+        """
+        return build_controller(name, self.vehicle, self.controllers[name], **extra)
+
+    def section(self, name: str) -> dict[str, Any]:
+        """The keys of section ``[name]`` as the file gave them (a copy)."""
+        return dict(self.given.get(name, {}))
+
+    @property
+    def sections(self) -> dict[str, dict[str, Any]]:
+        return {k: dict(v) for k, v in self.given.items() if k in ("robustness", "report")}
+
+
+def _unknown(where: str, key: str, allowed: tuple[str, ...] | list[str]) -> ConfigError:
+    return ConfigError(
+        f"config key {where}{key} is unknown (allowed: {', '.join(sorted(allowed))})"
+    )
+
+
+def _keyed(section: str, prefix: str, error: Exception) -> str:
+    """The owner's message with its "vehicle parameter m=..." lead-in replaced by
+    "config key [vehicle] m=...", so the line names the key as it is written in the file."""
+    message = " ".join(str(error).split())
+    if message.startswith(prefix):
+        return f"config key [{section}] {message[len(prefix) :]}"
+    return f"config [{section}]: {message}"
+
+
+def _vehicle(data: dict[str, Any]) -> tuple[QuadParams, str]:
+    vehicle_data = dict(data)
+    preset = vehicle_data.pop("preset", "os4")
+    if not isinstance(preset, str) or preset not in PRESETS:
+        raise ConfigError(
+            f"config key [vehicle] preset={preset!r} is invalid (allowed: {', '.join(PRESETS)})"
+        )
+    field_names = tuple(f.name for f in fields(QuadParams))
+    for key in vehicle_data:
+        if key not in field_names:
+            raise _unknown("[vehicle] ", key, (*field_names, "preset"))
+    base = QuadParams.preset(preset)
+    try:
+        vehicle = base.with_changes(**vehicle_data) if vehicle_data else base
+    except ValueError as error:
+        raise ConfigError(_keyed("vehicle", "vehicle parameter ", error)) from None
+    return vehicle, preset
+
+
+def _simulation(data: dict[str, Any]) -> SimulationSettings:
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in SIMULATION_KEYS:
+            raise _unknown("[simulation] ", key, tuple(SIMULATION_KEYS))
+        expected = type(SIMULATION_KEYS[key])
+        if expected is bool:
+            ok = isinstance(value, bool)
+        else:
+            ok = isinstance(value, int | float) and not isinstance(value, bool) and value > 0
+            # inf is a valid divergence bound (never diverge on the error), not a valid step
+            ok = ok and (math.isfinite(value) or key == "divergence_bound")
+        if not ok:
+            kind = "a number > 0" if key == "divergence_bound" else "a finite number > 0"
+            kind = "true or false" if expected is bool else kind
+            raise ConfigError(f"config key [simulation] {key}={value!r} is invalid: must be {kind}")
+        values[key] = value if expected is bool else float(value)
+    return SimulationSettings(**values)
+
+
+def _report(data: dict[str, Any]) -> ReportSettings:
+    allowed = tuple(f.name for f in fields(ReportSettings))
+    for key, value in data.items():
+        if key not in allowed:
+            raise _unknown("[report] ", key, allowed)
+        if not isinstance(value, bool):
+            raise ConfigError(
+                f"config key [report] {key}={value!r} is invalid: must be true or false"
+            )
+    return ReportSettings(**data)
+
+
+#: Values the theory needs strictly positive, beyond what the constructors check:
+#: (controller, key) → reason.
+_POSITIVE_BY_THEORY: dict[tuple[str, str], str] = {
+    ("mpc", "r_w"): "must be > 0 (the Hessian of eq. (20) needs a positive move weight)",
+    ("smc", "Ka"): "must be > 0 (finite-time reaching, eq. (25), needs a switching gain)",
+}
+
+
+def _controller(name: str, data: dict[str, Any], vehicle: QuadParams) -> tuple[Any, float, bool]:
+    """The settings dataclass of ``[name]``, its controller's sample time (s) and whether that
+    sample time is derived rather than given."""
+    spec = REGISTRY[name]
+    allowed = spec.settings_keys
+    for key in data:
+        if key not in allowed:
+            raise _unknown(f"[{name}] ", key, allowed)
+    for (controller, key), reason in _POSITIVE_BY_THEORY.items():
+        value = data.get(key)
+        if controller == name and isinstance(value, int | float) and not value > 0:
+            raise ConfigError(f"config key [{name}] {key}={value!r} is invalid: {reason}")
+    settings = spec.settings_class(**data)
+    for (controller, key), reason in _POSITIVE_BY_THEORY.items():
+        value = getattr(settings, key, None)
+        if controller == name and isinstance(value, int | float) and not value > 0:
+            raise ConfigError(f"config key [{name}] {key}={value!r} is invalid: {reason}")
+    try:
+        law = build_controller(name, vehicle, settings)
+    except ValueError as error:
+        raise ConfigError(_keyed(name, "controller parameter ", error)) from None
+    derived = isinstance(getattr(settings, "dt", None), str)
+    return settings, float(law.sample_time), derived
+
+
+def _whole_multiple(long: float, short: float) -> bool:
+    ratio = long / short
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * max(ratio, 1.0)
+
+
+def _check_sample_times(
+    sample_times: dict[str, tuple[float, bool]],
+    simulation: SimulationSettings,
+    robustness: RobustnessSettings,
+    given: dict[str, dict[str, Any]],
+) -> None:
+    step = simulation.plant_step
+    step_given = "plant_step" in given.get("simulation", {})
+    for name, (sample_time, derived) in sample_times.items():
+        if derived or _whole_multiple(sample_time, step):
+            continue
+        if step_given and "dt" not in given.get(name, {}):
+            raise ConfigError(
+                f"config key [simulation] plant_step={step!r} is invalid: the [{name}] sample "
+                f"time dt={sample_time:g} s must be a whole multiple of it"
+            )
+        raise ConfigError(
+            f"config key [{name}] dt={sample_time!r} is invalid: must be a whole multiple of "
+            f"[simulation] plant_step={step!r} s"
+        )
+    if robustness.sample_time is not None and not _whole_multiple(robustness.sample_time, step):
+        raise ConfigError(
+            f"config key [robustness] sample_time={robustness.sample_time!r} is invalid: must "
+            f"be a whole multiple of [simulation] plant_step={step!r} s"
+        )
+
+
+def parse_settings(text: str, path: str | None = None) -> Settings:
+    """Validate TOML text into :class:`Settings` (every section, every rule).
+
+    Parameters
+    ----------
+    text : str
+        TOML.
+    path : str, optional
+        Where it was read from (provenance only).
+
+    Returns
+    -------
+    Settings
+
+    Raises
+    ------
+    ConfigError
+        One line naming ``[section] key``, the value and what is allowed.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"config is not valid TOML: {error}") from None
+    allowed_sections = ("vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report")
+    for key, value in data.items():
+        if key not in allowed_sections:
+            raise _unknown("", key, allowed_sections)
+        if not isinstance(value, dict):
+            raise ConfigError(f"config key {key} must be a table ([{key}]), got {value!r}")
+    given = {name: dict(section) for name, section in data.items()}
+
+    vehicle, preset = _vehicle(data.get("vehicle", {}))
+    simulation = _simulation(data.get("simulation", {}))
+    controllers: dict[str, Any] = {}
+    sample_times: dict[str, tuple[float, bool]] = {}
+    for name in CONTROLLER_NAMES:
+        settings, sample_time, derived = _controller(name, data.get(name, {}), vehicle)
+        controllers[name] = settings
+        sample_times[name] = (sample_time, derived)
+    robustness = robustness_settings(dict(data.get("robustness", {})))
+    report = _report(data.get("report", {}))
+    _check_sample_times(sample_times, simulation, robustness, given)
+    return Settings(
+        vehicle=vehicle,
+        vehicle_preset=preset,
+        simulation=simulation,
+        controllers=controllers,
+        report=report,
+        robustness=robustness,
+        source=text,
+        path=path,
+        given=given,
+    )
+
+
+def load_settings(path: str | Path | None) -> Settings:
+    """Read and validate a TOML config file; ``None`` gives the defaults (the paper's set-up)."""
+    if path is None:
+        return parse_settings("")
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {str(path)!r} is not UTF-8 text") from None
+    return parse_settings(text, str(path))

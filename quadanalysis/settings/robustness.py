@@ -1,0 +1,253 @@
+"""The ``[robustness]`` config section: keys, defaults, validation.
+
+Every key is optional. Unknown keys and bad values raise :class:`~quadanalysis.config.ConfigError`
+(a ``ValueError``) naming the key, e.g. ``config key [robustness] foo is unknown (allowed: …)``.
+
+Uncertainty and disturbance models (the controller keeps its nominal model, the plant differs):
+
+=====================  ==============  ==========================================================
+key                    default         meaning
+=====================  ==============  ==========================================================
+samples                1000            Monte-Carlo draws per controller for the CLI
+                                       (``quadanalysis robustness``)
+report_samples         200             draws used by :func:`robustness_summary` for the report
+                                       (Monte-Carlo part about 5-9 s for the three controllers
+                                       on the shared 2-core machine; see bench_robustness.py)
+seed                   20240607        seed of ``numpy.random.default_rng``
+effects                all             effects switched on: any of ``mass``, ``thrust_factor``,
+                                       ``disturbance``, ``gust``, ``motor_lag``, ``noise``,
+                                       ``delay``, ``saturation``
+mass_range             [-0.3, 0.3]     actual mass m' = m (1 + δ), δ uniform in the range
+thrust_factor_range    [-0.1, 0.1]     b_true/b_nominal = 1 + δ: U1_actual = (1 + δ) U1
+disturbance_force      [-1.0, 1.0]     constant vertical force, N, uniform (positive down, added
+                                       to m z̈)
+gust_amplitude         [-2.0, 2.0]     peak of a (1 − cos) gust force, N, uniform
+gust_start             5.0             gust onset, s
+gust_period            1.0             gust duration, s: F(t) = A/2 (1 − cos(2π (t − t0)/T))
+motor_lag              [0.0, 0.05]     first-order motor time constant τ, s, uniform
+                                       (Ṫ = (U1 − T)/τ, T the applied thrust)
+noise_z                0.01            std of the white measurement noise on z, m
+noise_z_dot            0.05            std of the noise on ż, m/s
+delay_samples          0               controller output applied this many samples late
+sample_time            (own)           PID and SMC sample time, s (MPC keeps its design Δt)
+saturate               true            0 ≤ U1 ≤ U1_max (nominal vehicle's limit)
+=====================  ==============  ==========================================================
+
+Criteria and scenario: ``settle_band`` (0.02, fraction of the step), ``overshoot_limit_pct``
+(20, %), ``duration`` (20 s), ``step_height`` (1 m climb), ``record_step`` (0.01 s).
+
+Sweeps (one parameter at a time, every other effect off except saturation): ``sweep_points``
+(16), ``mass_sweep`` ([-0.5, 1.0], relative), ``disturbance_sweep`` ([0, 7.5] N),
+``motor_lag_sweep`` ([0, 0.3] s), ``noise_sweep`` ([0, 15], a factor on (noise_z,
+noise_z_dot)); ``stability_check`` (true): the PID stability-bound sweeps.
+
+Coupled 6-DOF: ``coupled_tilts_deg`` ([10, 20, 30], initial roll), ``coupled_duration`` (5 s),
+``torque_disturbance`` (0.5 N·m roll torque), ``torque_start`` (1 s), ``torque_duration``
+(0.1 s), ``attitude_natural_frequency`` (10 rad/s), ``attitude_damping`` (0.7).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from quadanalysis.settings.errors import ConfigError
+
+__all__ = ["EFFECTS", "RobustnessSettings", "robustness_settings"]
+
+#: Names of the effects that ``effects`` switches.
+EFFECTS: tuple[str, ...] = (
+    "mass",
+    "thrust_factor",
+    "disturbance",
+    "gust",
+    "motor_lag",
+    "noise",
+    "delay",
+    "saturation",
+)
+
+
+@dataclass(frozen=True)
+class RobustnessSettings:
+    """Validated ``[robustness]`` settings (module docstring for the meaning and units)."""
+
+    samples: int = 1000
+    report_samples: int = 200
+    seed: int = 20240607
+    effects: tuple[str, ...] = EFFECTS
+    mass_range: tuple[float, float] = (-0.3, 0.3)
+    thrust_factor_range: tuple[float, float] = (-0.1, 0.1)
+    disturbance_force: tuple[float, float] = (-1.0, 1.0)
+    gust_amplitude: tuple[float, float] = (-2.0, 2.0)
+    gust_start: float = 5.0
+    gust_period: float = 1.0
+    motor_lag: tuple[float, float] = (0.0, 0.05)
+    noise_z: float = 0.01
+    noise_z_dot: float = 0.05
+    delay_samples: int = 0
+    sample_time: float | None = None
+    saturate: bool = True
+    settle_band: float = 0.02
+    overshoot_limit_pct: float = 20.0
+    duration: float = 20.0
+    step_height: float = 1.0
+    record_step: float = 0.01
+    sweep_points: int = 16
+    mass_sweep: tuple[float, float] = (-0.5, 1.0)
+    disturbance_sweep: tuple[float, float] = (0.0, 7.5)
+    motor_lag_sweep: tuple[float, float] = (0.0, 0.3)
+    noise_sweep: tuple[float, float] = (0.0, 15.0)
+    stability_check: bool = True
+    coupled_tilts_deg: tuple[float, ...] = (10.0, 20.0, 30.0)
+    coupled_duration: float = 5.0
+    torque_disturbance: float = 0.5
+    torque_start: float = 1.0
+    torque_duration: float = 0.1
+    attitude_natural_frequency: float = 10.0
+    attitude_damping: float = 0.7
+    extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def enabled(self, effect: str) -> bool:
+        """Whether ``effect`` (one of :data:`EFFECTS`) is switched on."""
+        return effect in self.effects
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (lists for tuples), for JSON."""
+        out = asdict(self)
+        out.pop("extra")
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+_RANGE_KEYS = {
+    "mass_range": (-1.0, False),
+    "thrust_factor_range": (-1.0, False),
+    "disturbance_force": (None, False),
+    "gust_amplitude": (None, False),
+    "motor_lag": (0.0, True),
+    "mass_sweep": (-1.0, False),
+    "disturbance_sweep": (None, False),
+    "motor_lag_sweep": (0.0, True),
+    "noise_sweep": (0.0, True),
+}
+_INT_KEYS = {"samples": 1, "report_samples": 1, "seed": 0, "delay_samples": 0, "sweep_points": 2}
+_BOOL_KEYS = ("saturate", "stability_check")
+_POSITIVE_KEYS = (
+    "gust_period",
+    "duration",
+    "step_height",
+    "record_step",
+    "coupled_duration",
+    "torque_duration",
+    "attitude_natural_frequency",
+    "sample_time",
+)
+_NON_NEGATIVE_KEYS = (
+    "gust_start",
+    "noise_z",
+    "noise_z_dot",
+    "overshoot_limit_pct",
+    "torque_start",
+    "attitude_damping",
+)
+_ANY_NUMBER_KEYS = ("torque_disturbance",)
+
+
+def _bad(key: str, value: Any, allowed: str) -> ConfigError:
+    return ConfigError(f"config key [robustness] {key}={value!r} is invalid: {allowed}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _range(key: str, value: Any, minimum: float | None, inclusive: bool) -> tuple[float, float]:
+    if _is_number(value):
+        value = [value, value]
+    ok = isinstance(value, list | tuple) and len(value) == 2 and all(map(_is_number, value))
+    if not ok or value[0] > value[1]:
+        raise _bad(key, value, "must be [low, high] with finite numbers, low <= high")
+    low, high = float(value[0]), float(value[1])
+    if minimum is not None and (low < minimum if inclusive else low <= minimum):
+        relation = ">=" if inclusive else ">"
+        raise _bad(key, value, f"both ends must be {relation} {minimum:g}")
+    return low, high
+
+
+def robustness_settings(source: Any = None) -> RobustnessSettings:
+    """Validate the ``[robustness]`` section of a config (or a dict of its keys).
+
+    Parameters
+    ----------
+    source : Settings, RobustnessSettings, dict or None
+        Loaded :class:`~quadanalysis.settings.Settings` (its validated ``robustness``), the
+        section itself as a dict, or None for the defaults.
+
+    Returns
+    -------
+    RobustnessSettings
+
+    Raises
+    ------
+    ConfigError
+        For an unknown key or a bad value; the message names the key.
+    """
+    if source is None:
+        data: dict[str, Any] = {}
+    elif isinstance(source, RobustnessSettings):
+        return source
+    elif isinstance(getattr(source, "robustness", None), RobustnessSettings):
+        return source.robustness
+    elif isinstance(source, dict):
+        data = dict(source)
+    else:
+        raise TypeError("source must be Settings, RobustnessSettings, a dict or None")
+    allowed = tuple(f.name for f in fields(RobustnessSettings) if f.name != "extra")
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in allowed:
+            raise ConfigError(
+                f"config key [robustness] {key} is unknown (allowed: {', '.join(sorted(allowed))})"
+            )
+        if key in _RANGE_KEYS:
+            values[key] = _range(key, value, *_RANGE_KEYS[key])
+        elif key in _INT_KEYS:
+            if not (isinstance(value, int) and not isinstance(value, bool)):
+                raise _bad(key, value, f"must be an integer >= {_INT_KEYS[key]}")
+            if value < _INT_KEYS[key]:
+                raise _bad(key, value, f"must be an integer >= {_INT_KEYS[key]}")
+            values[key] = int(value)
+        elif key in _BOOL_KEYS:
+            if not isinstance(value, bool):
+                raise _bad(key, value, "must be true or false")
+            values[key] = value
+        elif key in _POSITIVE_KEYS:
+            if not (_is_number(value) and value > 0):
+                raise _bad(key, value, "must be a finite number > 0")
+            values[key] = float(value)
+        elif key in _NON_NEGATIVE_KEYS:
+            if not (_is_number(value) and value >= 0):
+                raise _bad(key, value, "must be a finite number >= 0")
+            values[key] = float(value)
+        elif key in _ANY_NUMBER_KEYS:
+            if not _is_number(value):
+                raise _bad(key, value, "must be a finite number")
+            values[key] = float(value)
+        elif key == "settle_band":
+            if not (_is_number(value) and 0 < value < 1):
+                raise _bad(key, value, "must be a number in (0, 1)")
+            values[key] = float(value)
+        elif key == "effects":
+            ok = isinstance(value, list | tuple) and all(isinstance(v, str) for v in value)
+            if not ok or any(v not in EFFECTS for v in value):
+                raise _bad(key, value, f"must be a list of effect names ({', '.join(EFFECTS)})")
+            values[key] = tuple(v for v in EFFECTS if v in value)
+        elif key == "coupled_tilts_deg":
+            ok = isinstance(value, list | tuple) and len(value) >= 1
+            if not ok or not all(_is_number(v) and 0 <= v < 80 for v in value):
+                raise _bad(key, value, "must be a non-empty list of angles in [0, 80) degrees")
+            values[key] = tuple(float(v) for v in value)
+        else:  # pragma: no cover - every field is classified above
+            raise AssertionError(key)
+    return RobustnessSettings(**values)

@@ -1,0 +1,519 @@
+"""The study: everything the report shows, computed once into typed results.
+
+:func:`run_study` takes validated :class:`~quadanalysis.settings.Settings` and returns a
+:class:`Study`: the Fig 3 open-loop runs, every registered controller on the step, trapezoid
+and sine scenarios (the paper's settings, no thrust limits), their metrics, Table 1 as
+published next to the values the controllers use, the parameter table, the stability
+evidence, the robustness campaign, the claim verdicts and provenance. Each controller is built
+once per distinct setting (one :class:`~quadanalysis.runs.Runner` serves the whole study) and
+each analysis runs once.
+
+A part whose computation raises is recorded as failed, with the error, and the rest is still
+computed; the report shows it as FAILED. ``Study.to_dict()`` is ``results.json`` (less the
+figure entries the report adds), described by ``quadanalysis/schema/results.schema.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS, REGISTRY
+from quadanalysis.paper import evaluate_claims, extra_metrics, verdict_counts
+from quadanalysis.params import PARAMETER_SOURCES, PARAMETER_UNITS, QuadParams
+from quadanalysis.provenance import provenance
+from quadanalysis.run_metrics import is_chattering, result_metrics
+from quadanalysis.runs import Runner
+from quadanalysis.scenarios import OPEN_LOOP_THRUST_FRACTIONS, SCENARIOS
+from quadanalysis.settings import Settings
+from quadanalysis.simulate import SimulationResult
+from quadanalysis.stability import StabilityEvidence, stability_evidence
+from quadanalysis.table1 import load_table1
+
+__all__ = [
+    "RUN_SCENARIOS",
+    "ROBUSTNESS_HIDDEN_KEYS",
+    "RunRecord",
+    "ScenarioRun",
+    "Study",
+    "error_text",
+    "run_study",
+    "robustness_job",
+]
+
+Progress = Callable[[str], None] | None
+
+#: The closed-loop scenarios every controller runs in a study.
+RUN_SCENARIOS: tuple[str, ...] = ("step", "trapezoid", "sine")
+
+#: Keys of the robustness campaign left out of a study: wall-clock timings (they would make two
+#: builds differ) and the raw Monte-Carlo draws (too long to show).
+ROBUSTNESS_HIDDEN_KEYS: tuple[str, ...] = ("timings", "draws")
+
+
+def error_text(error: BaseException) -> str:
+    """One line: the exception's type, first message line and where it was raised."""
+    frames = traceback.extract_tb(error.__traceback__)
+    where = ""
+    if frames:
+        last = frames[-1]
+        where = f" (at {Path(last.filename).name}:{last.lineno} in {last.name})"
+    message = str(error).strip().splitlines()[0] if str(error).strip() else ""
+    return f"{type(error).__name__}: {message}{where}"
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a study keeps of one scenario run (``results.json`` ``scenarios.<s>.<c>``).
+
+    Attributes
+    ----------
+    status : {"ok", "failed"}
+    error : str or None
+    diverged : bool
+    divergence_time : float or None
+        s.
+    solver_failures : int
+    chattering : bool
+        The thrust reverses more than 50 times a second.
+    thrust_limits : list or None
+        [low, high], N.
+    controller_step, plant_step : float
+        s.
+    settings : dict
+        The controller's own report of its settings.
+    metrics : dict
+        :func:`~quadanalysis.run_metrics.result_metrics` plus the claim metrics.
+    """
+
+    status: str
+    error: str | None = None
+    diverged: bool = False
+    divergence_time: float | None = None
+    solver_failures: int = 0
+    chattering: bool = False
+    thrust_limits: Any = None
+    controller_step: float | None = None
+    plant_step: float | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.status != "ok":
+            return {"status": self.status, "error": self.error}
+        return {
+            "status": self.status,
+            "error": self.error,
+            "diverged": self.diverged,
+            "divergence_time": self.divergence_time,
+            "solver_failures": self.solver_failures,
+            "chattering": self.chattering,
+            "thrust_limits": self.thrust_limits,
+            "controller_step": self.controller_step,
+            "plant_step": self.plant_step,
+            "settings": self.settings,
+            "metrics": self.metrics,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioRun:
+    """One controller on one scenario: the simulated run (None if it failed) and its record."""
+
+    scenario: str
+    controller: str
+    result: SimulationResult | None
+    record: RunRecord
+
+
+@dataclass(frozen=True, eq=False)
+class Study:
+    """Everything a report shows, computed once.
+
+    Attributes
+    ----------
+    settings : Settings
+    provenance : dict
+    parameters : dict
+        Rows (name, value, unit, origin, source) and derived quantities.
+    table1 : dict
+        Table 1 as published.
+    table1_comparison : dict
+        Published against used values.
+    open_loop : dict
+        Fig 3 label → run.
+    runs : dict
+        Scenario → controller → :class:`ScenarioRun` (registry order).
+    stability : StabilityEvidence or None
+    robustness : dict or None
+        The campaign's data (None when left out or failed).
+    claims : list of dict or None
+        Verdicts of :func:`quadanalysis.paper.evaluate_claims`.
+    sections : dict
+        Part → ``{"status": "ok" | "failed", "error": str | None}``.
+    """
+
+    settings: Settings
+    provenance: dict[str, Any]
+    parameters: dict[str, Any]
+    table1: dict[str, Any]
+    table1_comparison: dict[str, Any]
+    open_loop: dict[str, SimulationResult] | None
+    runs: dict[str, dict[str, ScenarioRun]]
+    stability: StabilityEvidence | None
+    stability_data: dict[str, Any] | None
+    robustness: dict[str, Any] | None
+    claims: list[dict[str, Any]] | None
+    sections: dict[str, dict[str, Any]]
+    include_robustness: bool = True
+
+    def result(self, scenario: str, controller: str) -> SimulationResult | None:
+        """The run of ``controller`` on ``scenario`` (None if it failed)."""
+        return self.runs[scenario][controller].result
+
+    def to_dict(self) -> dict[str, Any]:
+        """The study as JSON-ready data (``results.json`` less ``figures``)."""
+        out = self._data()
+        out["claims"] = self.claims
+        out["summary"] = _summary(out, self.sections)
+        return out
+
+    def _data(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "provenance": self.provenance,
+            "controllers": {
+                name: {
+                    "label": spec.label,
+                    "colour": spec.colour,
+                    "in_paper": spec.in_paper,
+                    "table1_key": spec.table1_key,
+                    "description": spec.description,
+                }
+                for name, spec in REGISTRY.items()
+            },
+            "scenario_definitions": {name: spec.to_dict() for name, spec in SCENARIOS.items()},
+            "simulation": dict(self.settings.simulation),
+            "parameters": self.parameters,
+            "table1": self.table1,
+            "table1_comparison": self.table1_comparison,
+            "open_loop": (
+                {
+                    _open_loop_key(label): _open_loop_entry(label, run)
+                    for label, run in self.open_loop.items()
+                }
+                if self.open_loop is not None
+                else {}
+            ),  # fmt: skip
+            "scenarios": {
+                scenario: {name: run.record.to_dict() for name, run in group.items()}
+                for scenario, group in self.runs.items()
+            },
+            "stability": self.stability_data,
+            "sections": {name: dict(state) for name, state in self.sections.items()},
+        }
+        if self.include_robustness:
+            out["robustness"] = self.robustness
+        return out
+
+
+# --------------------------------------------------------------------------- parts
+def _parameters(settings: Settings) -> dict[str, Any]:
+    vehicle = settings.vehicle
+    default = QuadParams()
+    preset = QuadParams.preset(settings.vehicle_preset)
+    rows = []
+    for name, (long_name, unit) in PARAMETER_UNITS.items():
+        value = getattr(vehicle, name)
+        base_source = PARAMETER_SOURCES.get(name, "")
+        if math.isclose(value, getattr(default, name), rel_tol=1e-12):
+            source = base_source
+        elif math.isclose(value, getattr(preset, name), rel_tol=1e-12):
+            source = f"our assumption: vehicle preset {settings.vehicle_preset!r}"
+        else:
+            source = "this run's configuration file"
+        from_paper = source.lower().startswith("paper")
+        rows.append(
+            {
+                "name": name,
+                "long_name": long_name,
+                "unit": unit,
+                "value": value,
+                "origin": "from the paper" if from_paper else "our assumption",
+                "source": source,
+            }
+        )
+    derived = {
+        "hover_thrust": vehicle.hover_thrust,
+        "hover_rotor_speed": vehicle.hover_rotor_speed,
+        **{
+            name: getattr(vehicle, name)
+            for name in ("a1", "a2", "a3", "a4", "a5", "b1", "b2", "b3")
+        },  # fmt: skip
+    }
+    return {"rows": rows, "derived": derived}
+
+
+def _table1_comparison(runner: Runner) -> dict[str, Any]:
+    table = load_table1()
+    names = table.get("paper_name", {})
+    rows = []
+    errors = {}
+    for controller in CONTROLLER_NAMES:
+        key = REGISTRY[controller].table1_key
+        if key is None:
+            continue
+        try:
+            settings = runner.controller(controller).settings()
+        except Exception as error:  # a controller that cannot be built is shown as failed
+            settings = {}
+            errors[controller] = error_text(error)
+        for name, paper_value in table[key].items():
+            used = settings.get(name)
+            used = float(used) if isinstance(used, int | float) and not isinstance(
+                used, bool) else used  # fmt: skip
+            rows.append(
+                {
+                    "controller": controller,
+                    "key": name,
+                    "paper_name": names.get(name, name),
+                    "paper_value": paper_value,
+                    "used_value": used,
+                    "same": used is not None and math.isclose(float(paper_value), float(used)),
+                }
+            )
+    return {"rows": rows, "errors": errors}
+
+
+def _metrics(result: SimulationResult) -> dict[str, float]:
+    metrics = result_metrics(result)
+    extra = extra_metrics(result.t, result.altitude, result.altitude_ref, result.scenario)
+    metrics.update({key: float(value) for key, value in extra.items()})
+    return metrics
+
+
+def _record(result: SimulationResult) -> RunRecord:
+    summary = result.summary()
+    return RunRecord(
+        status="ok",
+        diverged=bool(result.diverged),
+        divergence_time=summary["divergence_time"],
+        solver_failures=summary["solver_failures"],
+        chattering=is_chattering(result),
+        thrust_limits=summary["thrust_limits"],
+        controller_step=summary["controller_step"],
+        plant_step=summary["plant_step"],
+        settings=summary["controller_settings"],
+        metrics=_metrics(result),
+    )
+
+
+def _open_loop_key(label: str) -> str:
+    """Path-safe key of a Fig 3 run: ``free_fall``, ``thrust_90pct``, ``thrust_110pct``."""
+    fraction = OPEN_LOOP_THRUST_FRACTIONS.get(label)
+    if fraction is None:
+        return "".join(ch if ch.isalnum() else "_" for ch in label).strip("_")
+    return "free_fall" if fraction == 0.0 else f"thrust_{round(fraction * 100)}pct"
+
+
+def _open_loop_entry(label: str, result: SimulationResult) -> dict[str, Any]:
+    altitude = np.asarray(result.altitude, dtype=float)
+    climb = -np.asarray(result.z_dot, dtype=float)
+    finite = np.isfinite(altitude)
+    last = int(np.flatnonzero(finite)[-1]) if finite.any() else 0
+    thrust = float(np.asarray(result.u1)[0])
+    t = float(result.t[last])
+    return {
+        "label": label,
+        "thrust": thrust,
+        "thrust_fraction_of_hover": thrust / result.params.hover_thrust,
+        "diverged": bool(result.diverged),
+        "divergence_time": result.summary()["divergence_time"],
+        "final_time": t,
+        "final_altitude": float(altitude[last]),
+        "final_climb_rate": float(climb[last]),
+        # h(t) = (U1/m − g) t²/2 of the hover model from rest under constant thrust, m
+        "expected_final_altitude": 0.5 * (thrust / result.params.m - result.params.g) * t * t,
+    }
+
+
+def robustness_job(settings: Settings) -> dict[str, Any]:
+    """The report's robustness campaign (picklable: runs in a worker process)."""
+    from quadanalysis.robustness import robustness_summary
+
+    data = robustness_summary(settings)
+    return {k: v for k, v in dict(data).items() if k not in ROBUSTNESS_HIDDEN_KEYS}
+
+
+def _summary(data: dict[str, Any], sections: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    claims = data.get("claims") or []
+    counts = verdict_counts(claims)
+    headline: dict[str, Any] = {}
+    for scenario, keys in (
+        ("step", ("rise_time", "settling_time", "overshoot_pct", "steady_state_error",
+                  "peak_thrust")),
+        ("trapezoid", ("rmse", "max_abs_error", "lag", "peak_thrust")),
+    ):  # fmt: skip
+        headline[scenario] = {}
+        for controller, entry in data.get("scenarios", {}).get(scenario, {}).items():
+            metrics = entry.get("metrics") or {}
+            headline[scenario][controller] = {key: metrics.get(key) for key in keys}
+    failed = sorted(name for name, s in sections.items() if s["status"] != "ok")
+    diverged = sorted(
+        f"{controller} on {scenario}"
+        for scenario, group in data.get("scenarios", {}).items()
+        for controller, entry in group.items()
+        if entry.get("diverged")
+    )
+    return {
+        "verdict_counts": counts,
+        "claims_total": len(claims),
+        "headline": headline,
+        "failed_sections": failed,
+        "diverged_runs": diverged,
+        "paper_controllers": list(PAPER_CONTROLLERS),
+    }
+
+
+# --------------------------------------------------------------------------- the study
+def run_study(
+    settings: Settings,
+    progress: Progress = None,
+    *,
+    executor: Executor | None = None,
+    runner: Runner | None = None,
+    before_robustness: Callable[[Study], Any] | None = None,
+) -> Study:
+    """Compute everything the report shows, once.
+
+    Parameters
+    ----------
+    settings : Settings
+        From :func:`quadanalysis.settings.load_settings`.
+    progress : callable(str), optional
+        Called with a step name before each step that takes more than a moment.
+    executor : concurrent.futures.Executor, optional
+        Runs the robustness campaign beside the rest (a process pool); default: in this
+        process, after the rest.
+    runner : Runner, optional
+        Builds the controllers and runs (default: a new one; pass one to share or inspect it).
+    before_robustness : callable(Study), optional
+        Called with the study so far (no robustness, no claims) before waiting for the
+        robustness campaign, so that a caller can render what is ready meanwhile.
+
+    Returns
+    -------
+    Study
+    """
+    runner = runner if runner is not None else Runner(settings)
+    sections: dict[str, dict[str, Any]] = {}
+
+    def part(name: str, compute: Callable[[], Any], default: Any = None) -> Any:
+        try:
+            value = compute()
+        except Exception as error:  # shown as FAILED in the report, never a crash
+            sections[name] = {"status": "failed", "error": error_text(error)}
+            return default
+        sections[name] = {"status": "ok", "error": None}
+        return value
+
+    def say(step: str) -> None:
+        if progress is not None:
+            progress(step)
+
+    include_robustness = settings.report.robustness
+    pending = None
+    if include_robustness and executor is not None:
+        pending = executor.submit(robustness_job, settings)
+
+    say("provenance")
+    origin = provenance(settings)
+    parameters = part("parameters", lambda: _parameters(settings), {})
+    table1 = part("table1", load_table1, {})
+    comparison = part(
+        "table1_comparison", lambda: _table1_comparison(runner), {"rows": [], "errors": {}}
+    )
+
+    say("open-loop runs (Fig. 3)")
+    hover = settings.vehicle.hover_thrust
+    open_loop = part(
+        "open_loop",
+        lambda: {
+            label: runner.open_loop(fraction * hover)
+            for label, fraction in OPEN_LOOP_THRUST_FRACTIONS.items()
+        },
+    )
+
+    runs: dict[str, dict[str, ScenarioRun]] = {}
+    for scenario in RUN_SCENARIOS:
+        runs[scenario] = {}
+        for controller in CONTROLLER_NAMES:
+            say(f"simulate {controller} on {scenario}")
+            try:
+                result = runner.run(controller, scenario)
+                record = _record(result)
+            except Exception as error:
+                result, record = None, RunRecord(status="failed", error=error_text(error))
+            runs[scenario][controller] = ScenarioRun(scenario, controller, result, record)
+    failed_runs = [
+        f"{c} on {s}" for s in runs for c, run in runs[s].items() if run.record.status != "ok"
+    ]
+    sections["runs"] = {
+        "status": "failed" if failed_runs else "ok",
+        "error": ("failed: " + ", ".join(failed_runs)) if failed_runs else None,
+    }
+
+    say("stability evidence")
+
+    def analyse() -> tuple[StabilityEvidence, dict[str, Any]]:
+        evidence = stability_evidence(runner=runner)
+        return evidence, evidence.to_dict()
+
+    evidence, stability_data = part("stability", analyse, (None, None))
+
+    study = Study(
+        settings=settings,
+        provenance=origin,
+        parameters=parameters,
+        table1=table1,
+        table1_comparison=comparison,
+        open_loop=open_loop,
+        runs=runs,
+        stability=evidence,
+        stability_data=stability_data,
+        robustness=None,
+        claims=None,
+        sections=sections,
+        include_robustness=include_robustness,
+    )
+    if before_robustness is not None:
+        before_robustness(study)
+
+    robustness = None
+    if include_robustness:
+        say("robustness campaign" + (" (in a second process)" if pending else ""))
+        robustness = part(
+            "robustness",
+            lambda: pending.result() if pending is not None else robustness_job(settings),
+        )
+
+    study = Study(**{**study.__dict__, "robustness": robustness})
+    say("claims")
+    claims = part("claims", lambda: _claims(study._data()))
+    return Study(**{**study.__dict__, "claims": claims})
+
+
+def _claims(data: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    for claim in evaluate_claims(data):
+        row = dict(claim)
+        for key in ("id", "quote", "section", "figure", "verdict", "evidence", "explanation"):
+            row.setdefault(key, None)
+        rows.append(row)
+    return rows

@@ -1,0 +1,141 @@
+"""The study pipeline: one validation, one run path, each controller built once per distinct
+setting, each analysis run once, results.json against its schema."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+from report_pages import LIGHT_CONFIG
+
+import quadanalysis.controllers.registry as registry
+import quadanalysis.stability.summary as stability_summary_module
+from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS, REGISTRY
+from quadanalysis.report import draw_figures, results_data
+from quadanalysis.runs import Runner
+from quadanalysis.settings import parse_settings
+from quadanalysis.simulate import dumps_strict
+from quadanalysis.study import RUN_SCENARIOS, run_study
+
+SCHEMA_PATH = Path(__file__).resolve().parent.parent / "quadanalysis/schema/results.schema.json"
+NO_ROBUSTNESS = LIGHT_CONFIG + "[report]\nrobustness = false\n"
+
+
+@pytest.fixture(scope="module")
+def counted_study():
+    """A light study with every controller construction and every analyser call counted."""
+    built: list[tuple[str, tuple]] = []
+    analysed: list[str] = []
+    real_build = registry.build_controller
+    real_analyse = registry.ControllerSpec.analyse
+
+    def counting_build(name, params, settings=None, **extra):
+        built.append((name, tuple(sorted((k, repr(v)) for k, v in extra.items()))))
+        return real_build(name, params, settings, **extra)
+
+    def counting_analyse(self, runner):
+        analysed.append(self.name)
+        return real_analyse(self, runner)
+
+    settings = parse_settings(NO_ROBUSTNESS)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("quadanalysis.runs.build_controller", counting_build)
+        mp.setattr(registry.ControllerSpec, "analyse", counting_analyse)
+        opened = []
+        real_open_loop = stability_summary_module.open_loop_stability
+        mp.setattr(
+            stability_summary_module,
+            "open_loop_stability",
+            lambda params: opened.append(1) or real_open_loop(params),
+        )
+        runner = Runner(settings)
+        study = run_study(settings, runner=runner)
+    return {"study": study, "built": built, "analysed": analysed, "opened": opened,
+            "runner": runner}  # fmt: skip
+
+
+def test_each_controller_is_built_once_per_distinct_setting(counted_study):
+    built = counted_study["built"]
+    assert len(built) == len(set(built)), f"a setting was built twice: {built}"
+    names = [name for name, _ in built]
+    # every controller ran 3 scenarios and its stability analysis, yet was built once
+    assert sorted(names) == sorted(CONTROLLER_NAMES)
+    assert all(count == 1 for count in counted_study["runner"].builds.values())
+
+
+def test_each_analysis_runs_once(counted_study):
+    analysed = counted_study["analysed"]
+    assert sorted(analysed) == sorted(n for n, s in REGISTRY.items() if s.analyser)
+    assert counted_study["opened"] == [1]
+
+
+def test_every_registered_controller_runs_every_scenario(counted_study):
+    study = counted_study["study"]
+    for scenario in RUN_SCENARIOS:
+        assert list(study.runs[scenario]) == list(CONTROLLER_NAMES)
+        for name, run in study.runs[scenario].items():
+            assert run.record.status == "ok", (scenario, name, run.record.error)
+            assert run.result.controller == name and run.result.scenario == scenario
+
+
+def test_study_shares_the_runner_controllers(counted_study):
+    """The stability evidence analyses the very controller the scenario runs used."""
+    study, runner = counted_study["study"], counted_study["runner"]
+    assert study.stability.controllers["pid"].Kp == runner.controller("pid").Kp
+    mpc_step = study.runs["step"]["mpc"].result
+    assert mpc_step.controller_settings["constraints"]["thrust"] is None  # no --saturate
+
+
+@pytest.fixture(scope="module")
+def results(counted_study):
+    entries, _images = draw_figures(counted_study["study"])
+    return json.loads(dumps_strict(results_data(counted_study["study"], entries)))
+
+
+@pytest.fixture(scope="module")
+def schema():
+    data = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+    jsonschema.Draft202012Validator.check_schema(data)
+    return data
+
+
+def test_results_validate_against_the_schema(results, schema):
+    jsonschema.validate(results, schema)
+    assert set(results["scenarios"]["step"]) == set(CONTROLLER_NAMES)
+    assert results["summary"]["paper_controllers"] == list(PAPER_CONTROLLERS)
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda r: r.pop("scenarios"),
+        lambda r: r["scenarios"]["step"].pop("pid"),
+        lambda r: r["scenarios"]["step"]["pid"]["metrics"].update(rmse="small"),
+        lambda r: r["claims"][0].update(verdict="mostly"),
+        lambda r: r["figures"]["fig4"].update(status="drawn"),
+        lambda r: r["provenance"].update(config_hash="xyz"),
+        lambda r: r["sections"]["runs"].update(extra=1),
+        lambda r: r.update(unexpected=True),
+    ],
+)
+def test_schema_rejects_damaged_results(results, schema, damage):
+    broken = copy.deepcopy(results)
+    damage(broken)
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(broken, schema)
+
+
+def test_paper_figures_stay_the_papers_three(results):
+    controllers = {"fig4": "pid", "fig5": "mpc", "fig6": "smc", "fig7": "pid", "fig8": "mpc",
+                   "fig9": "smc"}  # fmt: skip
+    for key in controllers:
+        assert results["figures"][key]["status"] == "ok"
+    extra = [n for n, s in REGISTRY.items() if not s.in_paper]
+    for name in extra:
+        assert results["figures"][f"{name}-step"]["status"] == "ok"
+        assert results["figures"][f"{name}-trapezoid"]["status"] == "ok"
+    labels = [f["label"] for f in results["figures"].values()]
+    assert len(labels) == len(set(labels))
