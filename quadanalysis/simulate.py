@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from quadanalysis import model as _model
 from quadanalysis.controllers.base import AltitudeController
 from quadanalysis.model import HOVER_STATE_NAMES, STATE_NAMES, Z_DOT_INDEX, Z_INDEX, full_rhs
 from quadanalysis.params import QuadParams
@@ -139,12 +140,14 @@ class FullPlant(Plant):
     state_names = STATE_NAMES
     z_index, z_dot_index = Z_INDEX, Z_DOT_INDEX
 
-    def __init__(self, params: QuadParams, omega_r: float = 0.0) -> None:
+    def __init__(self, params: QuadParams, omega_r: float = 0.0, kinematics: str = "paper") -> None:
         self.params = params
         self.omega_r = omega_r
+        # "exact": slots 1, 3, 5 are body rates (quadanalysis.model docstring)
+        self.kinematics = _model.check_kinematics(kinematics)
 
     def derivative(self, t: float, x: tuple, u: tuple) -> tuple:
-        return full_rhs(x, u[0], u[1], u[2], u[3], self.params, self.omega_r)
+        return full_rhs(x, u[0], u[1], u[2], u[3], self.params, self.omega_r, self.kinematics)
 
     def measure(self, x: tuple) -> tuple:
         return x[Z_INDEX], x[Z_DOT_INDEX], x[0], x[2]
@@ -153,7 +156,10 @@ class FullPlant(Plant):
         return True
 
     def describe(self) -> dict[str, Any]:
-        return {"plant": "6-DOF (eqs 8-10, 13-15)", "omega_r": self.omega_r}
+        out = {"plant": "6-DOF (eqs 8-10, 13-15)", "omega_r": self.omega_r}
+        if self.kinematics != "paper":  # paper runs keep their settings record unchanged
+            out["kinematics"] = self.kinematics
+        return out
 
 
 class OpenLoop(AltitudeController):
