@@ -128,7 +128,7 @@ def rotorpy_available() -> bool:
     try:
         _rotorpy()
         importlib.import_module("rotorpy.vehicles.multirotor")
-    except (RotorPyUnavailable, Exception):
+    except Exception:
         return False
     return True
 
