@@ -420,7 +420,10 @@ def rotor_inputs(omega: np.ndarray, params: QuadParams) -> tuple[np.ndarray, np.
     U : ndarray, shape (..., 4)
         (U1, U2, U3, U4) in N, N, N, N·m.
     omega_r : ndarray, shape (...)
-        Ω_r = −(Ω1 − Ω2 + Ω3 − Ω4), eq. (6), rad/s.
+        Ω_r = −(Ω1 − Ω2 + Ω3 − Ω4), eq. (6) as printed, rad/s. The spin directions that the
+        signs of U4 imply (rotors 1, 3 about +z, 2, 4 about −z, body axes) give the rotors a net
+        angular momentum Jr (Ω1 − Ω2 + Ω3 − Ω4) along +z, the opposite sign; pass ``-omega_r``
+        for the spin-consistent gyroscopic term (``quadanalysis.xval`` quantifies both).
     """
     omega = _as_batch(omega, 4, "omega")
     if np.any(omega < 0.0):
