@@ -18,7 +18,12 @@ Loop margins (:func:`loop_margins`) are computed exactly for a rational SISO loo
   upper one is infinite). ``control.stability_margins`` returns only one number, gm ≈ 0.024
   for that loop: it is the lower margin as a factor, 20 log10(0.024) ≈ −32.4 dB.
 * Gain crossovers are the positive real roots of |N(jω)|² − |D(jω)|² = 0, and the phase
-  margin is 180° + ∠L(jω_gc) wrapped to (−180°, 180°].
+  margin at each is 180° + ∠L(jω_gc) wrapped to [−180°, 180°). With several crossovers the
+  headline phase margin is the one of least magnitude (MATLAB's ``margin`` and
+  ``control.stability_margins`` agree), not the most negative one: a stable loop can have a
+  crossover with a large negative margin (python-control's sys4 test loop: +97.6° at
+  0.085 rad/s, −157.8° at 0.937 rad/s), which says nothing about how much phase lag the loop
+  tolerates. Every crossover's margin is returned as well.
 * The disk margin (balanced, skew σ = 0; Seiler, Packard and Gahinet, "An introduction to disk
   margins", IEEE Control Systems Magazine 2020) is α = 1/‖S − ½‖∞ = 1/‖(S − T)/2‖∞, i.e.
   α = min_ω 2|1 + L(jω)|/|1 − L(jω)|. The loop tolerates every simultaneous gain and phase
@@ -267,11 +272,12 @@ class LoopMargins:
     phase_crossovers_rad_s : list of float
         Every ω > 0 with L(jω) real and negative, rad/s.
     phase_margin_deg : float or None
-        Smallest phase margin over the gain crossovers, deg.
+        The phase margin of least magnitude over the gain crossovers (the more negative one on
+        a tie), deg; None when |L| never crosses 1.
     gain_crossover_rad_s : float or None
         Gain crossover of that phase margin, rad/s.
     gain_crossovers_rad_s, phase_margins_deg : list of float
-        Every gain crossover and its phase margin.
+        Every gain crossover (rad/s, ascending) and its phase margin (deg).
     disk_margin : float or None
         Balanced disk margin α (skew 0), dimensionless.
     disk_margin_frequency_rad_s : float or None
@@ -292,6 +298,12 @@ class LoopMargins:
         Z = N + P: unstable closed-loop poles by the Nyquist criterion (a second method).
     reasons : dict of str
         Why a margin is None, keyed by the margin's name.
+    gain_margins_db : list of float
+        At each of ``phase_crossovers_rad_s``, −20·log10|L(jω)|: the gain change (dB) that
+        puts a closed-loop pole on the imaginary axis there (MATLAB ``allmargin``'s
+        GainMargin). Every crossing of the negative real axis, whichever one binds.
+    phase_margin_index : int or None
+        Position of the headline phase margin in ``phase_margins_deg``.
     """
 
     loop: control.TransferFunction
@@ -322,6 +334,8 @@ class LoopMargins:
     open_loop_rhp_poles: int
     nyquist_closed_loop_rhp_poles: int
     reasons: dict[str, str] = field(default_factory=dict)
+    gain_margins_db: list[float] = field(default_factory=list)
+    phase_margin_index: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, strict-JSON data (infinite values None with a :func:`reason_key` sibling)."""
@@ -345,6 +359,7 @@ class LoopMargins:
             "gain_crossover_rad_s": self.gain_crossover_rad_s,
             "gain_crossovers_rad_s": list(self.gain_crossovers_rad_s),
             "phase_margins_deg": list(self.phase_margins_deg),
+            "gain_margins_db": list(self.gain_margins_db),
             "disk_margin": self.disk_margin,
             "disk_margin_frequency_rad_s": _finite_or_none(self.disk_margin_frequency_rad_s),
             "disk_gain_margin_lower_db": None
@@ -505,12 +520,15 @@ def loop_margins(loop: control.LTI, omega: np.ndarray | None = None) -> LoopMarg
     for w in crossovers:
         phase = math.degrees(np.angle(_loop_response(num, den, w)))
         margins.append(float((180.0 + phase + 180.0) % 360.0 - 180.0))
+    index: int | None = None
     if margins:
-        index = int(np.argmin(margins))
+        # least magnitude, not least signed value (module notes); a tie takes the negative one
+        index = min(range(len(margins)), key=lambda i: (abs(margins[i]), margins[i]))
         phase_margin, gain_crossover = margins[index], crossovers[index]
     else:
         phase_margin = gain_crossover = None
         reasons["phase_margin_deg"] = "infinite: |L(jw)| never crosses 1"
+    gain_margins = [-20.0 * math.log10(abs(_loop_response(num, den, w))) for w in phase_crossovers]
 
     disk = disk_w = disk_phase = ms = ms_w = None
     disk_range = None
@@ -578,6 +596,8 @@ def loop_margins(loop: control.LTI, omega: np.ndarray | None = None) -> LoopMarg
         open_loop_rhp_poles=rhp,
         nyquist_closed_loop_rhp_poles=count + rhp,
         reasons=reasons,
+        gain_margins_db=gain_margins,
+        phase_margin_index=index,
     )
 
 
