@@ -272,8 +272,8 @@ class LoopMargins:
     phase_crossovers_rad_s : list of float
         Every ω > 0 with L(jω) real and negative, rad/s.
     phase_margin_deg : float or None
-        The phase margin of least magnitude over the gain crossovers (the more negative one on
-        a tie), deg; None when |L| never crosses 1.
+        The phase margin of least magnitude over the gain crossovers (the negative one on a tie
+        to 1e-9°), deg; None when |L| never crosses 1.
     gain_crossover_rad_s : float or None
         Gain crossover of that phase margin, rad/s.
     gain_crossovers_rad_s, phase_margins_deg : list of float
@@ -522,8 +522,9 @@ def loop_margins(loop: control.LTI, omega: np.ndarray | None = None) -> LoopMarg
         margins.append(float((180.0 + phase + 180.0) % 360.0 - 180.0))
     index: int | None = None
     if margins:
-        # least magnitude, not least signed value (module notes); a tie takes the negative one
-        index = min(range(len(margins)), key=lambda i: (abs(margins[i]), margins[i]))
+        # least magnitude, not least signed value (module notes); a tie (to 1e-9°, beyond
+        # rounding) takes the negative one, the conservative reading
+        index = min(range(len(margins)), key=lambda i: (round(abs(margins[i]), 9), margins[i]))
         phase_margin, gain_crossover = margins[index], crossovers[index]
     else:
         phase_margin = gain_crossover = None
