@@ -254,7 +254,9 @@ class _FigureRendering:
         self.images: dict[str, dict[str, bytes]] = {}
         self.pending: dict[str, Any] = {}
 
-    def draw(self, planned_figures: Iterable[Any]) -> None:
+    def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
+        """Draw ``planned_figures`` (skipping those already drawn) and render them: on the
+        workers, or in this process if ``here`` (while the workers are busy elsewhere)."""
         for planned in planned_figures:
             if planned.key in self.entries:
                 continue
@@ -266,7 +268,7 @@ class _FigureRendering:
                 continue
             try:
                 figure = planned.draw()
-                if self.executor is not None:
+                if self.executor is not None and not here:
                     self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
                 else:
                     self.images[planned.key] = figure_bytes(figure)
@@ -363,13 +365,13 @@ def collect(
     pool = _start_pool()
     rendering = _FigureRendering(pool)
     try:
-        # The figures of the simulations and the stability evidence are drawn while the
-        # robustness campaign is still running on a worker.
+        # The figures of the simulations and the stability evidence are drawn and rendered
+        # here while the robustness campaign keeps both workers busy.
         study = run_study(
             config,
             progress,
             executor=pool,
-            before_robustness=lambda partial: rendering.draw(plan_figures(partial)),
+            before_robustness=lambda partial: rendering.draw(plan_figures(partial), here=True),
         )
         _call(progress, "figures")
         planned = plan_figures(study)

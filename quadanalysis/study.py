@@ -29,6 +29,12 @@ from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLER
 from quadanalysis.paper import evaluate_claims, extra_metrics, verdict_counts
 from quadanalysis.params import PARAMETER_SOURCES, PARAMETER_UNITS, QuadParams
 from quadanalysis.provenance import provenance
+from quadanalysis.robustness.summary import (
+    CAMPAIGN_PARTS,
+    campaign_part,
+    merge_campaign_parts,
+    robustness_summary,
+)
 from quadanalysis.run_metrics import is_chattering, result_metrics
 from quadanalysis.runs import Runner
 from quadanalysis.scenarios import OPEN_LOOP_THRUST_FRACTIONS, SCENARIOS
@@ -46,6 +52,7 @@ __all__ = [
     "error_text",
     "run_study",
     "robustness_job",
+    "robustness_part_job",
 ]
 
 Progress = Callable[[str], None] | None
@@ -343,12 +350,18 @@ def _open_loop_entry(label: str, result: SimulationResult) -> dict[str, Any]:
     }
 
 
-def robustness_job(settings: Settings) -> dict[str, Any]:
-    """The report's robustness campaign (picklable: runs in a worker process)."""
-    from quadanalysis.robustness import robustness_summary
-
-    data = robustness_summary(settings)
+def _shown(data: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in dict(data).items() if k not in ROBUSTNESS_HIDDEN_KEYS}
+
+
+def robustness_job(settings: Settings) -> dict[str, Any]:
+    """The report's robustness campaign, in this process."""
+    return _shown(robustness_summary(settings))
+
+
+def robustness_part_job(settings: Settings, part: str) -> dict[str, Any]:
+    """One part of the report's robustness campaign (picklable: runs in a worker process)."""
+    return campaign_part(settings, part)
 
 
 def _summary(data: dict[str, Any], sections: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -430,7 +443,10 @@ def run_study(
     include_robustness = settings.report.robustness
     pending = None
     if include_robustness and executor is not None:
-        pending = executor.submit(robustness_job, settings)
+        # the campaign's two independent parts run side by side on the workers
+        pending = {
+            part: executor.submit(robustness_part_job, settings, part) for part in CAMPAIGN_PARTS
+        }
 
     say("provenance")
     origin = provenance(settings)
@@ -500,7 +516,11 @@ def run_study(
         say("robustness campaign" + (" (in a second process)" if pending else ""))
         robustness = part(
             "robustness",
-            lambda: pending.result() if pending is not None else robustness_job(settings),
+            lambda: (
+                _shown(merge_campaign_parts({p: f.result() for p, f in pending.items()}))
+                if pending is not None
+                else robustness_job(settings)
+            ),
         )
 
     study = Study(**{**study.__dict__, "robustness": robustness})

@@ -396,3 +396,27 @@ def test_campaign_progress_shows_bars():
     )
     bars = [m for m in messages if m.endswith("%")]
     assert bars and bars[-1].endswith("100 %")
+
+
+def test_campaign_parts_merge_into_the_whole_campaign() -> None:
+    """The report runs the campaign's two parts side by side; merged they are the campaign."""
+    from quadanalysis.config import parse_config
+    from quadanalysis.robustness.summary import (
+        CAMPAIGN_PARTS,
+        campaign_part,
+        merge_campaign_parts,
+        robustness_summary,
+    )
+    from quadanalysis.simulate import dumps_strict
+
+    config = parse_config(
+        "[robustness]\nreport_samples = 6\nsweep_points = 3\ncoupled_tilts_deg = [10.0]\n"
+        "coupled_duration = 1.0\n"
+    )
+    whole = robustness_summary(config)
+    merged = merge_campaign_parts({part: campaign_part(config, part) for part in CAMPAIGN_PARTS})
+    whole.pop("timings"), merged.pop("timings")
+    assert dumps_strict(whole) == dumps_strict(merged)
+    assert "stability" in merged["sweeps"]["mass"]["pid"]
+    with pytest.raises(ValueError, match="part='everything' is unknown"):
+        campaign_part(config, "everything")

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
@@ -42,7 +43,18 @@ from quadanalysis.runs import Runner, as_runner
 from quadanalysis.settings import Settings
 from quadanalysis.simulate import _jsonable
 
-__all__ = ["run_campaign", "robustness_summary", "robustness_verdict", "format_campaign"]
+__all__ = [
+    "CAMPAIGN_PARTS",
+    "campaign_part",
+    "format_campaign",
+    "merge_campaign_parts",
+    "robustness_summary",
+    "robustness_verdict",
+    "run_campaign",
+]
+
+#: The independent parts of :func:`robustness_summary`, for running them side by side.
+CAMPAIGN_PARTS: tuple[str, ...] = ("monte_carlo", "coupled")
 
 Progress = Callable[[str], None] | None
 
@@ -97,6 +109,54 @@ def robustness_summary(
     settings = robustness_settings(runner.settings)
     samples = settings.report_samples if samples is None else samples
     return run_campaign(runner, samples, progress, **options)
+
+
+def campaign_part(
+    config: Settings | Runner | None, part: str, samples: int | None = None
+) -> dict[str, Any]:
+    """One independent part of :func:`robustness_summary` (for the report's worker processes).
+
+    ``"monte_carlo"``: the Monte-Carlo draws, the sweeps and the theory lines;
+    ``"coupled"``: the PID stability-bound sweeps and the 6-DOF study.
+    :func:`merge_campaign_parts` joins the two into exactly what :func:`robustness_summary`
+    returns (a test checks it).
+    """
+    runner = as_runner(config)
+    settings = robustness_settings(runner.settings)
+    samples = settings.report_samples if samples is None else samples
+    if part == "monte_carlo":
+        alone = replace(settings, stability_check=False)
+        data = _campaign(runner, alone, samples, None, True, False, CONTROLLER_NAMES)
+        data["settings"] = settings.to_dict()
+        return data
+    if part == "coupled":
+        out: dict[str, Any] = {"timings": {}}
+        if settings.stability_check:
+            start = time.perf_counter()
+            out["bounds"] = pid_stability_sweeps(runner)
+            out["timings"]["stability_bounds"] = time.perf_counter() - start
+        start = time.perf_counter()
+        out["coupled"] = coupled_study(runner, settings, controllers=CONTROLLER_NAMES)
+        out["timings"]["coupled"] = time.perf_counter() - start
+        return _jsonable(out)
+    raise ValueError(f"part={part!r} is unknown (allowed: {', '.join(CAMPAIGN_PARTS)})")
+
+
+def merge_campaign_parts(parts: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The campaign of :func:`robustness_summary` from its :func:`campaign_part` results."""
+    out = dict(parts["monte_carlo"])
+    extra = parts["coupled"]
+    timings = {**out.get("timings", {}), **extra.get("timings", {})}
+    if "bounds" in extra:
+        table = out["sweeps"]
+        table["mass"]["pid"]["stability"] = extra["bounds"]["mass"]
+        table["motor_lag"]["pid"]["stability"] = extra["bounds"]["motor_lag"]
+    out["coupled"] = extra["coupled"]
+    out.pop("verdict", None)
+    out.pop("timings", None)
+    out["verdict"] = robustness_verdict(out)
+    out["timings"] = timings
+    return _jsonable(out)
 
 
 def _campaign(
