@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: test report bench lint format venv clean
+.PHONY: test report bench lint format venv clean xval
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,6 +20,13 @@ test: $(STAMP)
 
 report: $(STAMP)
 	$(BIN)/quadanalysis report --out reports
+
+# The independent cross-check against RotorPy: installs the optional extra `xval` (rotorpy and
+# what it pulls in) into the same environment and runs its tests, which `make test` skips
+# without it. Once installed, `make report` includes the cross-check appendix.
+xval: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,xval]'
+	$(BIN)/python -m pytest -q tests/test_xval.py tests/test_xval_conventions.py
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "bench extra (cvxpy, clarabel) not installable: comparisons against cvxpy are skipped"

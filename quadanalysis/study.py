@@ -53,6 +53,7 @@ __all__ = [
     "run_study",
     "robustness_job",
     "robustness_part_job",
+    "crosscheck_job",
 ]
 
 Progress = Callable[[str], None] | None
@@ -180,6 +181,7 @@ class Study:
     claims: list[dict[str, Any]] | None
     sections: dict[str, dict[str, Any]]
     include_robustness: bool = True
+    crosscheck: dict[str, Any] | None = None
 
     def result(self, scenario: str, controller: str) -> SimulationResult | None:
         """The run of ``controller`` on ``scenario`` (None if it failed)."""
@@ -227,6 +229,7 @@ class Study:
         }
         if self.include_robustness:
             out["robustness"] = self.robustness
+        out["crosscheck"] = self.crosscheck
         return out
 
 
@@ -364,6 +367,32 @@ def robustness_part_job(settings: Settings, part: str) -> dict[str, Any]:
     return campaign_part(settings, part)
 
 
+def crosscheck_job(settings: Settings) -> dict[str, Any]:
+    """The independent cross-check against RotorPy (picklable: runs in a worker process)."""
+    from quadanalysis.xval import cross_check
+
+    return cross_check().to_dict()
+
+
+def _wants_crosscheck(settings: Settings) -> bool:
+    from quadanalysis.xval import rotorpy_available
+
+    choice = settings.report.crosscheck
+    return choice is True or (choice == "auto" and rotorpy_available())
+
+
+def _crosscheck_entry(settings: Settings, data: dict[str, Any] | None) -> dict[str, Any]:
+    from quadanalysis.xval import INSTALL_HINT, conventions, rotorpy_available
+
+    return {
+        "enabled": settings.report.crosscheck,
+        "available": rotorpy_available(),
+        "install": INSTALL_HINT,
+        "conventions": conventions(),
+        "results": data,
+    }
+
+
 def _summary(data: dict[str, Any], sections: dict[str, dict[str, Any]]) -> dict[str, Any]:
     claims = data.get("claims") or []
     counts = verdict_counts(claims)
@@ -448,6 +477,11 @@ def run_study(
             part: executor.submit(robustness_part_job, settings, part) for part in CAMPAIGN_PARTS
         }
 
+    crosscheck_pending = None
+    wants_crosscheck = _wants_crosscheck(settings)
+    if wants_crosscheck and executor is not None:
+        crosscheck_pending = executor.submit(crosscheck_job, settings)
+
     say("provenance")
     origin = provenance(settings)
     parameters = part("parameters", lambda: _parameters(settings), {})
@@ -523,7 +557,24 @@ def run_study(
             ),
         )
 
-    study = Study(**{**study.__dict__, "robustness": robustness})
+    crosscheck = None
+    if wants_crosscheck:
+        say("independent cross-check (RotorPy)")
+        crosscheck = part(
+            "crosscheck",
+            lambda: (
+                crosscheck_pending.result()
+                if crosscheck_pending is not None
+                else crosscheck_job(settings)
+            ),
+        )
+    study = Study(
+        **{
+            **study.__dict__,
+            "robustness": robustness,
+            "crosscheck": _crosscheck_entry(settings, crosscheck),
+        }
+    )
     say("claims")
     claims = part("claims", lambda: _claims(study._data()))
     return Study(**{**study.__dict__, "claims": claims})

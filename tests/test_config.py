@@ -152,3 +152,26 @@ def test_report_section_is_validated():
         parse_config("[report]\npages = 3\n")
     with pytest.raises(ConfigError, match=r"\[report\] robustness='no'"):
         parse_config("[report]\nrobustness = 'no'\n")
+
+
+@pytest.mark.parametrize("mode", ["paper", "exact"])
+def test_kinematics_setting(mode):
+    assert parse_config(f'[simulation]\nkinematics = "{mode}"\n').simulation.kinematics == mode
+    assert parse_config("").simulation.kinematics == "paper"
+
+
+@pytest.mark.parametrize("value", ['"small-angle"', "1", "true"])
+def test_kinematics_setting_refused(value):
+    with pytest.raises(ConfigError, match=r"\[simulation\] kinematics=.* is invalid \(allowed"):
+        parse_config(f"[simulation]\nkinematics = {value}\n")
+
+
+@pytest.mark.parametrize("value", ['"auto"', "true", "false"])
+def test_crosscheck_setting(value):
+    expected = {"true": True, "false": False}.get(value, "auto")
+    assert parse_config(f"[report]\ncrosscheck = {value}\n").report.crosscheck == expected
+
+
+def test_crosscheck_setting_refused():
+    with pytest.raises(ConfigError, match=r"\[report\] crosscheck='yes' is invalid"):
+        parse_config('[report]\ncrosscheck = "yes"\n')

@@ -6,6 +6,7 @@ One light ``collect`` per module (no PDF); every test renders HTML from a copy o
 from __future__ import annotations
 
 import copy
+import html as html_module
 import re
 
 import pytest
@@ -186,3 +187,62 @@ def test_missing_keys_render(collected):
     html = _render(collected, strip)
     assert "&lt;i&gt;partial&lt;/i&gt;" in _section(html, "stability")
     assert "FAILED" not in _section(html, "robustness")
+
+
+def _fake_crosscheck() -> dict:
+    acceleration = {"n_states": 40, "translational_error": 3.8e-15, "translational_scale": 11.8,
+                    "angular_error": 2.1e-14, "angular_scale": 85.9, "rotor_inertia": 6e-5,
+                    "gyroscopic_max": 10.4, "gyroscopic_relative": 0.12, "omega_r_sign": -1,
+                    "spin_consistent_error": 2.8e-14, "paper_sign_error": 20.9}  # fmt: skip
+    trajectory = {"name": "three-axis", "duration": 0.5, "attitude_error_exact": 3.4e-12,
+                  "attitude_error_paper": 0.0396, "drift": [-0.0206, 0.0189, -0.0336]}  # fmt: skip
+    pid = {"climb": 1.0, "duration": 5.0, "initial_attitude": [0.1, -0.1, 0.2],
+           "altitude_error_exact": 8.9e-14, "altitude_error_paper": 3.7e-6,
+           "final_altitude": 1.053, "peak_rotor_speed": 349.0,
+           "rotor_speed_max": 2257.0}  # fmt: skip
+    return {"rotorpy_version": "3.0.0", "seed": 0, "conventions": [],
+            "vehicles": [{"name": "os4", "layout": "+", "frame_yaw": 0.0,
+                          "acceleration": acceleration, "trajectories": [trajectory],
+                          "pid": [pid]}]}  # fmt: skip
+
+
+def test_crosscheck_appendix_shows_the_numbers(collected):
+    def with_results(results):
+        results["crosscheck"].update(available=True, results=_fake_crosscheck())
+
+    section = _section(_render(collected, with_results), "crosscheck")
+    tables = _tables(section)
+    rows = tables.tables["crosscheck-os4"]
+    assert _row(tables, "crosscheck-os4", "translational")[1] == f"{format_number(3.8e-15)} m/s²"
+    assert any(format_number(0.0396) in " ".join(r) for r in rows)
+    assert any(format_number(3.7e-6) in " ".join(r) for r in rows)
+    assert "RotorPy 3.0.0" in _text(section)
+    conventions = collected[0]["crosscheck"]["conventions"]
+    assert len(tables.tables["crosscheck-conventions"]) == len(conventions) + 1
+
+
+def test_crosscheck_appendix_says_how_to_get_it(collected):
+    def missing(results):
+        results["crosscheck"].update(available=False, results=None, enabled="auto")
+
+    text = _text(_section(_render(collected, missing), "crosscheck"))
+    assert "optional extra xval" in text
+    assert 'pip install "quadanalysis[xval]"' in html_module.unescape(text)
+
+    def off(results):
+        results["crosscheck"].update(results=None, enabled=False)
+
+    assert "switched off" in _text(_section(_render(collected, off), "crosscheck"))
+
+
+def test_kinematics_comparison_table(collected):
+    kinematics = collected[0]["robustness"]["coupled"]["kinematics"]
+    tables = _tables(_section(report.render_html(copy.deepcopy(collected[0]), collected[1]),
+                              "crosscheck"))  # fmt: skip
+    rows = tables.tables["crosscheck-kinematics"][1:]
+    controllers = [c for c in collected[0]["controllers"] if c in kinematics]
+    assert len(rows) == len(controllers) * len(kinematics["tilts_deg"])
+    entry = kinematics["pid"]["tilt 10 deg"]
+    pid_row = _row(tables, "crosscheck-kinematics", "PID, tilt 10 deg")
+    assert pid_row[1] == format_number(entry["paper"]["altitude_loss"])
+    assert pid_row[2] == format_number(entry["exact"]["altitude_loss"])

@@ -420,3 +420,25 @@ def test_campaign_parts_merge_into_the_whole_campaign() -> None:
     assert "stability" in merged["sweeps"]["mass"]["pid"]
     with pytest.raises(ValueError, match="part='everything' is unknown"):
         campaign_part(config, "everything")
+
+
+def test_kinematics_setting_reaches_the_coupled_runs() -> None:
+    """[simulation] kinematics picks the 6-DOF kinematics; a pure roll (θ = 0) is the same in
+    both readings (φ̇ = p there), a roll with pitch is not."""
+    from quadanalysis.config import parse_config
+    from quadanalysis.robustness.coupled import kinematics_comparison
+
+    settings = settings_with(SETTINGS, coupled_duration=1.0)
+    paper = parse_config("")
+    exact = parse_config('[simulation]\nkinematics = "exact"\n')
+    roll = {"phi0": math.radians(30.0)}
+    a = coupled_run(paper, "pid", settings, **roll)
+    b = coupled_run(exact, "pid", settings, **roll)
+    np.testing.assert_allclose(b.z, a.z, rtol=0, atol=1e-12)
+    assert b.plant["kinematics"] == "exact" and "kinematics" not in a.plant
+    both = kinematics_comparison(paper, settings, controllers=("pid",), tilts_deg=(30.0,))
+    entry = both["pid"]["tilt 30 deg"]
+    assert abs(entry["difference"]["altitude_loss"]) > 1e-5  # roll and pitch together differ
+    assert entry["difference"]["altitude_loss"] == pytest.approx(
+        entry["exact"]["altitude_loss"] - entry["paper"]["altitude_loss"]
+    )

@@ -42,6 +42,8 @@ from quadanalysis.scenarios import Scenario
 from quadanalysis.simulate import SimulationResult
 
 __all__ = [
+    "KINEMATICS_TILTS_DEG",
+    "kinematics_comparison",
     "coupled_controller",
     "coupled_run",
     "coupled_batch",
@@ -109,14 +111,23 @@ def coupled_run(
     duration: float = 0.0,
     reference: Any = None,
     run_duration: float | None = None,
+    kinematics: str | None = None,
 ) -> SimulationResult:
-    """One 6-DOF run of controller ``name`` from roll ``phi0`` (rad) with a torque pulse."""
+    """One 6-DOF run of controller ``name`` from roll ``phi0`` (rad) with a torque pulse
+    (``kinematics`` default: ``[simulation] kinematics``; the initial rates are zero, which
+    means the same in both readings)."""
     runner = as_runner(config)
     vehicle = runner.settings.vehicle
     attitude = PDAttitude(vehicle, settings.attitude_natural_frequency, settings.attitude_damping)
     saturate = settings.saturate and settings.enabled("saturation")
     law = coupled_controller(runner, name, attitude, saturate=saturate)
-    plant = DisturbedFullPlant(vehicle, torque=torque, start=start, duration=duration)
+    plant = DisturbedFullPlant(
+        vehicle,
+        torque=torque,
+        start=start,
+        duration=duration,
+        kinematics=runner.settings.simulation.kinematics if kinematics is None else kinematics,
+    )
     x0 = np.zeros(12)
     x0[0] = phi0
     scenario = coupled_scenario(
@@ -132,6 +143,7 @@ def coupled_batch(
     settings: RobustnessSettings,
     names: tuple[str, ...],
     cases: dict[str, dict[str, float]],
+    kinematics: str | None = None,
 ) -> dict[tuple[str, str], SimulationResult]:
     """Every case of every controller in one batch: (controller, case) → its single-run result.
 
@@ -154,9 +166,11 @@ def coupled_batch(
         torque=np.array([spec["torque"] for spec in runs], dtype=float),
         start=np.array([spec["start"] for spec in runs], dtype=float),
         duration=np.array([spec["duration"] for spec in runs], dtype=float),
+        kinematics=runner.settings.simulation.kinematics if kinematics is None else kinematics,
     )
     x0 = np.zeros((len(runs), 12))
     x0[:, 0] = [spec["phi0"] for spec in runs]
+    x0[:, 2] = [spec.get("theta0", 0.0) for spec in runs]
     result = runner.run(
         law,
         coupled_scenario(settings.coupled_duration),
@@ -240,4 +254,57 @@ def coupled_study(
         for entry in per_case.values():
             entry["tilt_induced_loss"] = entry["altitude_loss"] - level
         out[name] = per_case
+    out["kinematics"] = kinematics_comparison(config, settings, controllers=controllers)
+    return out
+
+
+#: Initial tilts at which the kinematics comparison runs, deg.
+KINEMATICS_TILTS_DEG: tuple[float, ...] = (10.0, 30.0)
+
+
+def kinematics_comparison(
+    config: Runner | Any,
+    settings: RobustnessSettings,
+    *,
+    controllers: tuple[str, ...] = CONTROLLER_NAMES,
+    tilts_deg: tuple[float, ...] = KINEMATICS_TILTS_DEG,
+) -> dict[str, Any]:
+    """What the attitude kinematics change in the coupled study: every controller from each
+    initial roll and pitch (φ0 = θ0) in ``tilts_deg`` under the paper's small-angle kinematics and the exact ZYX
+    map, side by side.
+
+    Returns
+    -------
+    dict
+        ``tilts_deg``, ``band`` (m) and per controller, per tilt ("tilt 10 deg"), per mode
+        ("paper", "exact"): ``altitude_loss`` (m), ``final_error`` (m), ``recovery_time`` (s),
+        ``peak_roll_deg``; and ``difference`` (exact − paper) of each.
+    """
+    runner = as_runner(config)
+    band = 0.01
+    # A pure roll keeps θ = 0, where the exact map reduces to the paper's (φ̇ = p): the
+    # readings differ only with roll and pitch together, so both are tilted.
+    cases = {
+        f"tilt {tilt:g} deg": {
+            "phi0": math.radians(tilt), "theta0": math.radians(tilt), "torque": 0.0,
+            "start": 0.0, "duration": 0.0,
+        }
+        for tilt in tilts_deg
+    }  # fmt: skip
+    keys = ("altitude_loss", "final_error", "recovery_time", "peak_roll_deg")
+    modes = {
+        mode: coupled_batch(runner, settings, controllers, cases, kinematics=mode)
+        for mode in ("paper", "exact")
+    }
+    out: dict[str, Any] = {"tilts_deg": list(tilts_deg), "band": band}
+    for name in controllers:
+        per_tilt: dict[str, Any] = {}
+        for case in cases:
+            entry = {
+                mode: {k: _case_metrics(results[name, case], band)[k] for k in keys}
+                for mode, results in modes.items()
+            }
+            entry["difference"] = {k: entry["exact"][k] - entry["paper"][k] for k in keys}
+            per_tilt[case] = entry
+        out[name] = per_tilt
     return out

@@ -218,6 +218,9 @@ class DisturbedFullPlant(FullPlant):
         Pulse onset and length, s.
     omega_r : float
         Relative rotor speed Ω_r, rad/s (gyroscopic terms).
+    kinematics : {"paper", "exact"}
+        Attitude kinematics (:func:`quadanalysis.model.full_rhs`); in "exact" mode slot 1 is
+        the body roll rate p, so the pulse adds τ_d/Ixx to ṗ (Euler's equation).
     """
 
     def __init__(
@@ -227,8 +230,9 @@ class DisturbedFullPlant(FullPlant):
         start: float = 0.0,
         duration: float = 0.0,
         omega_r: float = 0.0,
+        kinematics: str = "paper",
     ) -> None:
-        super().__init__(params, omega_r)
+        super().__init__(params, omega_r, kinematics)
         self.torque = _value(torque, "torque")
         self.start = _value(start, "start")
         self.duration = _value(duration, "duration")
@@ -241,7 +245,7 @@ class DisturbedFullPlant(FullPlant):
             self._first, self._last = float(np.min(self.start)), float(np.max(self._end))
 
     def derivative(self, t: float, x: tuple, u: tuple) -> tuple:
-        out = full_rhs(x, u[0], u[1], u[2], u[3], self.params, self.omega_r)
+        out = full_rhs(x, u[0], u[1], u[2], u[3], self.params, self.omega_r, self.kinematics)
         if not self._per_run:
             if self.start <= t < self.start + self.duration:
                 out = (out[0], out[1] + self.torque / self.params.Ixx, *out[2:])

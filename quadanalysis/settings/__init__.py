@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY, build_controller
+from quadanalysis.model import KINEMATICS
 from quadanalysis.params import PRESETS, QuadParams
 from quadanalysis.settings.errors import ConfigError
 from quadanalysis.settings.robustness import RobustnessSettings, robustness_settings
@@ -73,11 +74,15 @@ class SimulationSettings(Mapping):
         |z − z_d| beyond which a run is diverged, m (inf: only a non-finite state).
     saturate : bool
         Clamp 0 ≤ U1 ≤ U1_max (the paper's figures run without).
+    kinematics : {"paper", "exact"}
+        Attitude kinematics of the 6-DOF model (:mod:`quadanalysis.model`): the paper's
+        small-angle reading (Euler-angle rates = body rates) or the exact ZYX map.
     """
 
     plant_step: float = 1e-3
     divergence_bound: float = 100.0
     saturate: bool = False
+    kinematics: str = "paper"
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._keys():
@@ -107,9 +112,13 @@ class ReportSettings:
     ----------
     robustness : bool
         Include the robustness study (the slowest part of the build).
+    crosscheck : {"auto", True, False}
+        Include the independent cross-check against RotorPy (appendix): "auto" when the
+        optional extra ``xval`` is installed.
     """
 
     robustness: bool = True
+    crosscheck: bool | str = "auto"
 
 
 def _default_controllers() -> dict[str, Any]:
@@ -216,6 +225,14 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
         if key not in SIMULATION_KEYS:
             raise _unknown("[simulation] ", key, tuple(SIMULATION_KEYS))
         expected = type(SIMULATION_KEYS[key])
+        if key == "kinematics":
+            if value not in KINEMATICS:
+                allowed = ", ".join(repr(k) for k in KINEMATICS)
+                raise ConfigError(
+                    f"config key [simulation] kinematics={value!r} is invalid (allowed: {allowed})"
+                )
+            values[key] = value
+            continue
         if expected is bool:
             ok = isinstance(value, bool)
         else:
@@ -235,6 +252,13 @@ def _report(data: dict[str, Any]) -> ReportSettings:
     for key, value in data.items():
         if key not in allowed:
             raise _unknown("[report] ", key, allowed)
+        if key == "crosscheck" and value == "auto":
+            continue
+        if key == "crosscheck" and not isinstance(value, bool):
+            raise ConfigError(
+                f"config key [report] crosscheck={value!r} is invalid: must be true, false or "
+                '"auto"'
+            )
         if not isinstance(value, bool):
             raise ConfigError(
                 f"config key [report] {key}={value!r} is invalid: must be true or false"
