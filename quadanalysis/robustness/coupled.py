@@ -270,8 +270,8 @@ def kinematics_comparison(
     tilts_deg: tuple[float, ...] = KINEMATICS_TILTS_DEG,
 ) -> dict[str, Any]:
     """What the attitude kinematics change in the coupled study: every controller from each
-    initial roll and pitch (φ0 = θ0) in ``tilts_deg`` under the paper's small-angle kinematics and the exact ZYX
-    map, side by side.
+    initial roll and pitch (φ0 = θ0) in ``tilts_deg`` under the paper's small-angle kinematics
+    and the exact ZYX map, side by side.
 
     Returns
     -------
