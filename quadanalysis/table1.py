@@ -38,8 +38,15 @@ def load_table1() -> dict[str, Any]:
 
 
 def table1_defaults(controller: str) -> dict[str, float]:
-    """Table 1 parameters of ``controller`` ("pid", "mpc" or "smc")."""
+    """Table 1 parameters of ``controller`` (a section of ``table1.toml``: pid, mpc, smc)."""
     table = load_table1()
-    if controller not in ("pid", "mpc", "smc"):
-        raise ValueError(f"controller={controller!r} has no Table 1 entry (allowed: pid, mpc, smc)")
+    sections = [key for key in table if key not in _NOT_CONTROLLERS]
+    if controller not in sections:
+        raise ValueError(
+            f"controller={controller!r} has no Table 1 entry (allowed: {', '.join(sections)})"
+        )
     return dict(table[controller])
+
+
+#: Sections of ``table1.toml`` that are not a controller's parameters.
+_NOT_CONTROLLERS = ("paper_name", "stability")
