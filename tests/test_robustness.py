@@ -442,3 +442,20 @@ def test_kinematics_setting_reaches_the_coupled_runs() -> None:
     assert entry["difference"]["altitude_loss"] == pytest.approx(
         entry["exact"]["altitude_loss"] - entry["paper"]["altitude_loss"]
     )
+
+
+def test_a_run_that_ends_outside_the_band_has_not_recovered() -> None:
+    """Recovery time is the last exit from the band; a run still outside it at its end has none
+    (NaN, null in the JSON), rather than an index past the record."""
+    from quadanalysis.robustness.coupled import _case_metrics
+
+    settings = settings_with(SETTINGS, coupled_duration=0.2)
+    short = coupled_run(CONFIG, "pid", settings, phi0=math.radians(30.0))
+    assert abs(short.z[-1] - short.z_ref[-1]) > 0.01  # the 30 deg loss is not undone in 0.2 s
+    assert math.isnan(_case_metrics(short, 0.01)["recovery_time"])
+    longer = coupled_run(CONFIG, "pid", settings_with(SETTINGS, coupled_duration=3.0),
+                         phi0=math.radians(30.0))  # fmt: skip
+    recovered = _case_metrics(longer, 0.01)["recovery_time"]
+    error = np.abs(longer.z - longer.z_ref)
+    k = int(np.searchsorted(longer.t, recovered))
+    assert 0.0 < recovered < 3.0 and np.all(error[k:] <= 0.01) and error[k - 1] > 0.01

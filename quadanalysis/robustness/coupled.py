@@ -189,11 +189,17 @@ def _case_metrics(result: SimulationResult, band: float) -> dict[str, Any]:
     phi = result.state[:, 0]
     worst = int(np.nanargmax(error))
     outside = np.flatnonzero(np.abs(error) > band)
+    if not outside.size:
+        recovery = 0.0
+    elif outside[-1] + 1 < error.size:
+        recovery = float(result.t[outside[-1] + 1])
+    else:  # still outside the band at the end of the run: not recovered (null in the JSON)
+        recovery = math.nan
     return {
         "altitude_loss": float(np.nanmax(error)),
         "altitude_loss_time": float(result.t[worst]),
         "final_error": float(error[-1]),
-        "recovery_time": float(result.t[outside[-1] + 1]) if outside.size else 0.0,
+        "recovery_time": recovery,
         "peak_roll_deg": float(np.degrees(np.nanmax(np.abs(phi)))),
         "diverged": bool(result.diverged),
         "peak_thrust": float(result.peak_thrust),
