@@ -10,7 +10,9 @@ STAMP := $(VENV)/.installed-stamp
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,fast]' || \
+		{ echo "fast extra (numba) not installable: the pure-Python engine is used"; \
+		  $(BIN)/python -m pip install --quiet -e '.[test]'; }
 	touch $(STAMP)
 
 venv: $(STAMP)
