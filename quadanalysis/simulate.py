@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from quadanalysis import compiled
+from quadanalysis.compiled import online
 from quadanalysis.controllers.base import AltitudeController
 from quadanalysis.model import HOVER_STATE_NAMES, STATE_NAMES, Z_DOT_INDEX, Z_INDEX, full_rhs
 from quadanalysis.params import QuadParams
@@ -214,6 +216,19 @@ class SimulationResult:
     peak_thrust, control_total_variation, time_at_limit : float or ndarray (N,)
         Accumulated at every controller sample (exact, whatever the record step): max U1 (N),
         Σ|ΔU1| (N), time with U1 at a thrust limit (s).
+    solver_failures, solver_inaccurate : int or ndarray (N,)
+        The MPC's rejected solves and its solves accepted but counted as inaccurate (0 for
+        the other laws).
+    metrics : dict or None
+        With ``simulate(metrics=True)``: the response metrics folded in at every plant step
+        as the run went (:data:`quadanalysis.compiled.online.ONLINE_METRIC_KEYS`, the
+        definitions and units of :func:`quadanalysis.metrics.response_metrics`), a float or
+        an (N,) array each.
+    recorded_runs : ndarray of int or None
+        The batch runs whose traces are in ``state``, ``u``, ``u1_commanded`` and
+        ``signals`` (row i holds run ``recorded_runs[i]``); None: every run.
+    engine : str
+        ``"compiled"`` or ``"python"``: the path that ran (both give the same numbers).
     """
 
     t: np.ndarray
@@ -240,9 +255,15 @@ class SimulationResult:
     scenario: str = ""
     solver_failures: Any = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    solver_inaccurate: Any = 0
+    metrics: dict[str, Any] | None = None
+    recorded_runs: np.ndarray | None = None
+    engine: str = "python"
 
     @property
     def batch_size(self) -> int | None:
+        if self.recorded_runs is not None:
+            return int(np.size(self.diverged))
         return None if self.state.ndim == 2 else self.state.shape[0]
 
     @property
@@ -277,21 +298,30 @@ class SimulationResult:
         """Run ``index`` of a batch as a single-run result."""
         if self.batch_size is None:
             raise ValueError("run() applies to batch results only")
+        row = index
+        if self.recorded_runs is not None:
+            found = np.flatnonzero(self.recorded_runs == index)
+            if found.size == 0:
+                raise ValueError(
+                    f"run index={index!r} has no recorded trace: recorded_runs holds "
+                    f"{self.recorded_runs.tolist()[:10]}"
+                )
+            row = int(found[0])
 
         def pick(value: Any) -> Any:
             return value[index] if isinstance(value, np.ndarray) and value.ndim >= 1 else value
 
         return SimulationResult(
             t=self.t,
-            state=self.state[index],
-            u=self.u[index],
-            u1_commanded=self.u1_commanded[index],
+            state=self.state[row],
+            u=self.u[row],
+            u1_commanded=self.u1_commanded[row],
             reference=self.reference,
             state_names=self.state_names,
             z_index=self.z_index,
             diverged=bool(self.diverged[index]),
             divergence_time=float(self.divergence_time[index]),
-            signals={k: v[index] for k, v in self.signals.items()},
+            signals={k: v[row] for k, v in self.signals.items()},
             peak_thrust=float(self.peak_thrust[index]),
             control_total_variation=float(self.control_total_variation[index]),
             time_at_limit=float(self.time_at_limit[index]),
@@ -306,6 +336,11 @@ class SimulationResult:
             scenario=self.scenario,
             solver_failures=int(pick(np.asarray(self.solver_failures))),
             extra=dict(self.extra),
+            solver_inaccurate=int(pick(np.asarray(self.solver_inaccurate))),
+            metrics=None
+            if self.metrics is None
+            else {k: float(np.asarray(v)[index]) for k, v in self.metrics.items()},
+            engine=self.engine,
         )
 
     def columns(self) -> dict[str, np.ndarray]:
@@ -346,9 +381,12 @@ class SimulationResult:
         return path
 
     def summary(self) -> dict[str, Any]:
-        """Flags and accumulated figures (no time series), JSON-ready."""
+        """Flags and accumulated figures (no time series), JSON-ready; with ``metrics``
+        when the run computed them online."""
+        extra = {} if self.metrics is None else {"metrics": self.metrics}
         return _jsonable(
             {
+                **extra,
                 "controller": self.controller,
                 "scenario": self.scenario,
                 "diverged": self.diverged,
@@ -357,6 +395,7 @@ class SimulationResult:
                 "control_total_variation": self.control_total_variation,
                 "time_at_limit": self.time_at_limit,
                 "solver_failures": self.solver_failures,
+                "solver_inaccurate": self.solver_inaccurate,
                 "plant": self.plant,
                 "plant_step": self.plant_step,
                 "controller_step": self.controller_step,
@@ -446,6 +485,10 @@ def simulate(
     divergence_bound: float = 100.0,
     scenario: str = "",
     progress: Callable[[float], None] | None = None,
+    jit: bool | None = None,
+    record_runs: Any = None,
+    metrics: bool = False,
+    settling_band: float = 0.02,
 ) -> SimulationResult:
     """Simulate a closed loop with sample-and-hold control and RK4 on the plant.
 
@@ -478,6 +521,19 @@ def simulate(
     progress : callable(float), optional
         Batch runs only: called with the fraction of the run done (0 to 1) about every 5 % of
         the simulated time, for progress bars on long campaigns. Single runs are too short.
+    jit : bool, optional
+        Use the compiled kernels (:mod:`quadanalysis.compiled`) where they cover the run:
+        None (default) reads the environment variable ``QUADANALYSIS_JIT`` (on unless 0),
+        False forces the pure-Python engine. Without numba the pure-Python engine runs.
+    record_runs : sequence of int, optional
+        Batch runs only: the runs whose traces are kept (default all); ``()`` keeps none, for
+        a batch that reduces to ``metrics`` (memory then linear in N and independent of the
+        duration). The result's ``recorded_runs`` says which.
+    metrics : bool
+        Fold the response metrics in at every plant step as the run goes (result field
+        ``metrics``; see :mod:`quadanalysis.compiled.online`).
+    settling_band : float
+        Settling band of the online metrics, fraction of the step in (0, 1).
 
     Returns
     -------
@@ -513,18 +569,42 @@ def simulate(
         batch_size = x0.shape[0]
     if batch_size is not None and (not isinstance(batch_size, int) or batch_size < 1):
         raise SimulationError(f"batch_size={batch_size!r} is invalid: must be an integer >= 1")
+    record_rows = _record_rows(record_runs, batch_size)
+    if not isinstance(metrics, bool):
+        raise SimulationError(f"metrics={metrics!r} is invalid: must be True or False")
+    if jit is not None and not isinstance(jit, bool):
+        raise SimulationError(f"jit={jit!r} is invalid: must be None, True or False")
 
     n_ctrl = n_steps // ctrl_ratio + 1
     t_ctrl = np.arange(n_ctrl) * controller.sample_time
-    z_ref, z_ref_dot, z_ref_ddot = (
-        np.broadcast_to(np.asarray(r, dtype=float), t_ctrl.shape).copy() for r in reference(t_ctrl)
-    )
+    ref_ctrl = _reference_table(reference, t_ctrl)
     if hasattr(controller, "set_preview"):
         controller.set_preview(reference)
     controller.reset(batch_size)
 
-    engine = _run_single if batch_size is None else _run_batch
-    recorded = engine(
+    n_rec = n_steps // rec_ratio + 1
+    if n_rec == n_ctrl and record_step == controller.sample_time:
+        # Same grid: one evaluation serves the held reference and the record (and the
+        # memory a long run touches, which costs as much as the run itself, is halved).
+        t_rec, ref_rec = t_ctrl, ref_ctrl
+    else:
+        t_rec = np.arange(n_rec) * record_step
+        ref_rec = _reference_table(reference, t_rec)
+    z_ref, z_ref_dot, z_ref_ddot = ref_ctrl[:, 0], ref_ctrl[:, 1], ref_ctrl[:, 2]
+    metric_setup = None
+    if metrics:
+        if record_step == plant_step:
+            z_fine = np.ascontiguousarray(ref_rec[:, 0])
+        else:
+            z_fine = np.broadcast_to(
+                np.asarray(reference(np.arange(n_steps + 1) * plant_step)[0], dtype=float),
+                (n_steps + 1,),
+            ).copy()
+        q = online.parameters(
+            z_fine, n_steps, plant_step, plant_params.hover_thrust, limits, settling_band
+        )
+        metric_setup = (z_fine, q)
+    options = dict(
         controller=controller,
         plant=plant,
         x0=x0,
@@ -533,16 +613,33 @@ def simulate(
         plant_step=plant_step,
         ctrl_ratio=ctrl_ratio,
         rec_ratio=rec_ratio,
-        references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()),
         limits=limits,
         bound=float(divergence_bound),
         progress=progress,
+        record_rows=record_rows,
+        metric_setup=metric_setup,
     )
-    n_rec = n_steps // rec_ratio + 1
-    t_rec = np.arange(n_rec) * record_step
-    ref_rec = np.column_stack(
-        [np.broadcast_to(np.asarray(r, dtype=float), t_rec.shape) for r in reference(t_rec)]
-    )
+    recorded = None
+    spec = compiled.law_spec(controller, plant) if compiled.enabled(jit) else None
+    if spec is not None:
+        recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
+    engine_name = "compiled" if recorded is not None else "python"
+    if recorded is None:
+        engine = _run_single if batch_size is None else _run_batch
+        recorded = engine(
+            references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()), **options
+        )
+    metric_rows = recorded.pop("metric_rows", None)
+    online_metrics = None
+    if metric_setup is not None:
+        online_metrics = online.finish(
+            metric_rows,
+            metric_setup[1],
+            recorded["diverged"],
+            n_steps,
+            plant_step,
+            batch_size is None,
+        )
     return SimulationResult(
         t=t_rec,
         reference=ref_rec,
@@ -558,8 +655,45 @@ def simulate(
         thrust_limits=limits,
         scenario=scenario,
         solver_failures=getattr(controller, "solver_failures", 0),
+        solver_inaccurate=getattr(controller, "solver_inaccurate", 0),
+        metrics=online_metrics,
+        recorded_runs=record_rows,
+        engine=engine_name,
         **recorded,
     )
+
+
+def _reference_table(reference: Any, t: np.ndarray) -> np.ndarray:
+    """(z_d, ż_d, z̈_d) at the times ``t`` as the columns of a (K, 3) array."""
+    table = np.empty((t.size, 3))
+    for column, values in enumerate(reference(t)):
+        table[:, column] = values
+    return table
+
+
+def _record_rows(record_runs: Any, batch_size: int | None) -> np.ndarray | None:
+    if record_runs is None:
+        return None
+    if batch_size is None:
+        raise SimulationError(
+            f"record_runs={record_runs!r} is invalid: applies to batches only (give batch_size)"
+        )
+    try:
+        rows = np.asarray(record_runs, dtype=np.int64).reshape(-1)
+    except (TypeError, ValueError):
+        rows = None
+    if (
+        rows is None
+        or np.any(rows < 0)
+        or np.any(rows >= batch_size)
+        or np.unique(rows).size != rows.size
+        or not np.all(np.asarray(record_runs, dtype=float).reshape(-1) == rows)
+    ):
+        raise SimulationError(
+            f"record_runs={record_runs!r} is invalid: must be distinct run indices in "
+            f"0..{batch_size - 1}"
+        )
+    return np.sort(rows)
 
 
 def _check_positive(name: str, value: Any) -> None:
@@ -581,8 +715,13 @@ def _run_single(
     limits,
     bound,
     progress=None,
+    record_rows=None,
+    metric_setup=None,
 ) -> dict[str, Any]:
     """Float fast path for one run (``progress`` is not reported: a single run is short)."""
+    if metric_setup is not None:
+        z_fine = metric_setup[0].tolist()
+        tracker = online.OnlineMetrics(1, metric_setup[1])
     z_refs, z_ref_dots, z_ref_ddots = references
     isfinite = math.isfinite
     read_signals = controller.signals
@@ -645,6 +784,8 @@ def _run_single(
             inputs.append(u)
             commanded.append(u1_cmd)
             signal_rows.append(latest_signals)
+        if metric_setup is not None:
+            tracker.sample(k, t, (k - 1) * plant_step, measure(x)[0], z_fine[k], u[0])
         if k == n_steps:
             break
         try:
@@ -661,7 +802,7 @@ def _run_single(
     signals = {
         key: np.array([float(row.get(key, math.nan)) for row in signal_rows]) for key in keys
     }
-    return {
+    out = {
         "state": np.array(states, dtype=float),
         "u": np.array(inputs, dtype=float),
         "u1_commanded": np.array(commanded, dtype=float),
@@ -672,6 +813,9 @@ def _run_single(
         "control_total_variation": variation,
         "time_at_limit": at_limit,
     }
+    if metric_setup is not None:
+        out["metric_rows"] = tracker.rows
+    return out
 
 
 def _run_batch(
@@ -688,6 +832,8 @@ def _run_batch(
     limits,
     bound,
     progress=None,
+    record_rows=None,
+    metric_setup=None,
 ) -> dict[str, Any]:
     """Vectorized path: every component is an array of shape (N,)."""
     z_refs, z_ref_dots, z_ref_ddots = references
@@ -696,9 +842,15 @@ def _run_batch(
     x = tuple(x0[:, i].copy() for i in range(x0.shape[-1]))
     n_states = len(x)
     n_rec = n_steps // rec_ratio + 1
-    states = np.full((n, n_rec, n_states), np.nan)
-    inputs = np.full((n, n_rec, 4), np.nan)
-    commanded = np.full((n, n_rec), np.nan)
+    keep = np.arange(n) if record_rows is None else record_rows
+    n_keep = keep.size
+    states = np.full((n_keep, n_rec, n_states), np.nan)
+    inputs = np.full((n_keep, n_rec, 4), np.nan)
+    commanded = np.full((n_keep, n_rec), np.nan)
+    tracker = None
+    if metric_setup is not None:
+        z_fine = metric_setup[0].tolist()
+        tracker = online.OnlineMetrics(n, metric_setup[1])
     signal_store: dict[str, np.ndarray] = {}
     low, high = limits if limits is not None else (-np.inf, np.inf)
     limit_tolerance = 1e-9 * max(1.0, abs(high) if np.isfinite(high) else 1.0)
@@ -761,15 +913,26 @@ def _run_batch(
                     divergence_time[bad] = t
             if k % rec_ratio == 0:
                 r = k // rec_ratio
-                live = ~diverged
-                states[live, r, :] = np.stack(x, axis=-1)[live]
-                inputs[live, r, :] = np.stack(u, axis=-1)[live]
-                commanded[live, r] = u1_cmd[live]
+                if record_rows is None:
+                    live = ~diverged
+                    states[live, r, :] = np.stack(x, axis=-1)[live]
+                    inputs[live, r, :] = np.stack(u, axis=-1)[live]
+                    commanded[live, r] = u1_cmd[live]
+                else:
+                    live = ~diverged[keep]
+                    states[live, r, :] = np.stack([v[keep] for v in x], axis=-1)[live]
+                    inputs[live, r, :] = np.stack(
+                        [np.broadcast_to(v, (n,))[keep] for v in u], axis=-1
+                    )[live]
+                    commanded[live, r] = u1_cmd[keep][live]
                 for key, value in controller.signals().items():
                     store = signal_store.get(key)
                     if store is None:  # not setdefault: that would allocate (N, K) every step
-                        store = signal_store[key] = np.full((n, n_rec), np.nan)
-                    store[live, r] = np.broadcast_to(np.asarray(value, dtype=float), (n,))[live]
+                        store = signal_store[key] = np.full((n_keep, n_rec), np.nan)
+                    value = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+                    store[live, r] = (value if record_rows is None else value[keep])[live]
+            if tracker is not None:
+                tracker.sample(k, t, (k - 1) * plant_step, plant.measure(x)[0], z_fine[k], u[0])
             if k == n_steps:
                 break
             if progress is not None and k % progress_stride == 0:
@@ -777,7 +940,7 @@ def _run_batch(
             x = plant.step(t, x, u, plant_step)
     if progress is not None:
         progress(1.0)
-    return {
+    out = {
         "state": states,
         "u": inputs,
         "u1_commanded": commanded,
@@ -788,3 +951,6 @@ def _run_batch(
         "control_total_variation": variation,
         "time_at_limit": at_limit,
     }
+    if tracker is not None:
+        out["metric_rows"] = tracker.rows
+    return out

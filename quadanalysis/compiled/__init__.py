@@ -1,0 +1,315 @@
+"""Optional compiled kernels for the simulation engine (numba, the ``fast`` extra).
+
+:func:`quadanalysis.simulate.simulate` runs a closed loop through a compiled kernel when
+
+* numba is installed (``pip install quadanalysis[fast]``),
+* the environment variable ``QUADANALYSIS_JIT`` is unset, empty or ``1`` (``0`` forces the
+  pure-Python engine), and ``simulate(jit=...)`` does not say otherwise,
+* the kernel covers the run: the hover plant :class:`~quadanalysis.simulate.HoverPlant`
+  (mass a float or one per run) with :class:`~quadanalysis.controllers.pid.PID` (every
+  option), :class:`~quadanalysis.controllers.smc.SMC` (sgn, sat, tanh) or
+  :class:`~quadanalysis.simulate.OpenLoop` — exactly these classes, not subclasses, which may
+  change the law.
+
+Anything else runs on the pure-Python engine, with the same results (tests hold the two
+paths equal to 1e-12). numba is imported only when a compiled run is first asked for, so
+``import quadanalysis`` does not pay for it; the kernels are cached on disk after the first
+compilation (``cache=True``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from quadanalysis.compiled import online
+
+__all__ = ["available", "enabled", "law_spec", "run_hover", "warm_up", "compile_seconds"]
+
+ENV = "QUADANALYSIS_JIT"
+_ON, _OFF = ("", "1", "true", "yes", "on"), ("0", "false", "no", "off")
+_PARALLEL_RUNS = 512
+_module: Any = None
+_compile_seconds: float | None = None
+
+
+def available() -> bool:
+    """Whether numba can be imported (without importing it)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+def enabled(jit: bool | None = None) -> bool:
+    """Whether compiled kernels are to be used.
+
+    Parameters
+    ----------
+    jit : bool or None
+        ``True``/``False`` decide; ``None`` reads ``QUADANALYSIS_JIT`` (default on).
+        Either way nothing is compiled when numba is missing.
+
+    Raises
+    ------
+    ValueError
+        If ``QUADANALYSIS_JIT`` holds something other than 0/1 (or false/true, no/yes,
+        off/on).
+    """
+    if jit is None:
+        value = os.environ.get(ENV, "").strip().lower()
+        if value in _OFF:
+            return False
+        if value not in _ON:
+            raise ValueError(f"{ENV}={value!r} is invalid: allowed 0 or 1 (or unset)")
+    elif not jit:
+        return False
+    return available()
+
+
+def _kernels() -> Any:
+    global _module, _compile_seconds
+    if _module is None:
+        start = time.perf_counter()
+        from quadanalysis.compiled import hover
+
+        hover.warm_up()
+        _compile_seconds = time.perf_counter() - start
+        _module = hover
+    return _module
+
+
+def warm_up() -> float:
+    """Import numba and compile (or load from the disk cache) every kernel; return seconds."""
+    _kernels()
+    assert _compile_seconds is not None
+    return _compile_seconds
+
+
+def compile_seconds() -> float | None:
+    """Seconds the first compiled run of this process spent importing and compiling."""
+    return _compile_seconds
+
+
+def law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | None] | None:
+    """(law code, parameters, state width, signal name) when a kernel covers the pair.
+
+    None when it does not (then the pure-Python engine runs).
+    """
+    from quadanalysis.simulate import HoverPlant
+
+    if type(plant) is not HoverPlant:
+        return None
+    spec = _law_spec(controller, plant)
+    if spec is None:
+        return None
+    code, values, width, signal = spec
+    par = np.zeros(11)
+    par[: values.size] = values
+    return code, par, width, signal
+
+
+def _law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | None] | None:
+    from quadanalysis.controllers.pid import PID
+    from quadanalysis.controllers.smc import SMC
+    from quadanalysis.simulate import OpenLoop
+
+    kind = type(controller)
+    if kind is PID:
+        c = controller
+        low, high = c.thrust_limits
+        mode = {None: 0.0, "clamping": 1.0, "back-calculation": 2.0}[c.anti_windup]
+        par = np.array(
+            [
+                c.Kp,
+                c.Ki,
+                c.Kd,
+                c.sample_time,
+                c.params.hover_thrust,
+                0.0 if c.derivative_filter is None else 1.0,
+                0.0 if c.derivative_filter is None else c.derivative_filter,
+                mode,
+                low,
+                high,
+                c.tracking_time,
+            ]
+        )
+        return 1, par, 3, "integral"
+    if kind is SMC:
+        c = controller
+        switch = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}[c.switching]
+        par = np.array([c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g])
+        return 2, par, 3, "s"
+    if kind is OpenLoop:
+        return 0, np.array([controller.thrust]), 3, None
+    return None
+
+
+def _mass(plant: Any, n_runs: int) -> np.ndarray | None:
+    mass = np.asarray(plant.mass, dtype=float)
+    if mass.ndim == 0:
+        return np.full(n_runs, float(mass))
+    if mass.shape == (n_runs,):
+        return np.ascontiguousarray(mass)
+    return None
+
+
+def run_hover(
+    *,
+    spec: tuple[int, np.ndarray, int, str | None],
+    controller: Any,
+    plant: Any,
+    x0: np.ndarray,
+    batch_size: int | None,
+    n_steps: int,
+    plant_step: float,
+    ctrl_ratio: int,
+    rec_ratio: int,
+    references: np.ndarray,
+    limits: tuple[float, float] | None,
+    bound: float,
+    progress: Callable[[float], None] | None,
+    record_rows: np.ndarray | None,
+    metric_setup: tuple[np.ndarray, np.ndarray] | None,
+) -> dict[str, Any] | None:
+    """The engine's result dict from the compiled kernel (None if the mass does not fit).
+
+    ``references`` is (z_d, ż_d, z̈_d) at the controller samples, shape (n_ctrl, 3);
+    ``record_rows`` lists the runs whose traces are kept (None: all); ``metric_setup`` is
+    (z_d at every plant step, parameters of :func:`online.parameters`) or None.
+    """
+    single = batch_size is None
+    n = 1 if single else batch_size
+    mass = _mass(plant, n)
+    if mass is None or (single and np.ndim(plant.mass) != 0):
+        return None
+    kernels = _kernels()
+    code, par, width, signal_name = spec
+    x = np.array(np.broadcast_to(x0, (n, 2)), dtype=float)
+    held = np.zeros((n, 2))
+    held[:, 1] = math.nan
+    acc = np.zeros((n, 3))
+    acc[:, 0] = -math.inf
+    signal = np.zeros(n)
+    law_state = np.zeros((n, width))
+    diverged = np.zeros(n, dtype=np.bool_)
+    divergence_time = np.full(n, math.nan)
+    n_rec = n_steps // rec_ratio + 1
+    index = np.full(n, -1, dtype=np.int64)
+    rows = np.arange(n) if record_rows is None else record_rows
+    index[rows] = np.arange(rows.size)
+    # The kernel writes every record of a kept run (NaN from a divergence on).
+    rec_x = np.empty((rows.size, n_rec, 2))
+    rec_u = np.empty((rows.size, n_rec, 4))
+    rec_cmd = np.empty((rows.size, n_rec))
+    rec_sig = np.empty((rows.size if signal_name else 0, n_rec))
+    if metric_setup is None:
+        metric_on = False
+        z_fine = np.zeros(1)
+        q = np.zeros(online.N_PARAMETER_SLOTS)
+        met = np.zeros((1, online.N_METRIC_SLOTS))
+    else:
+        metric_on = True
+        z_fine, q = metric_setup
+        met = np.zeros((n, online.N_METRIC_SLOTS))
+    low, high = limits if limits is not None else (-math.inf, math.inf)
+    limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
+    refs = np.ascontiguousarray(references, dtype=float)
+    g = float(plant.g)
+
+    # Threads only for batches big enough to pay for starting them.
+    kernel = kernels.hover_runs_parallel if n >= _PARALLEL_RUNS else kernels.hover_runs
+
+    def advance(k_start: int, k_stop: int) -> None:
+        kernel(
+            k_start,
+            k_stop,
+            n_steps,
+            plant_step,
+            ctrl_ratio,
+            rec_ratio,
+            refs,
+            mass,
+            g,
+            code,
+            par,
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limits is not None,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            q,
+            met,
+        )
+
+    if progress is None or single:
+        advance(0, n_steps + 1)
+    else:
+        # Same fractions as the pure-Python batch: before every stride of plant steps.
+        stride = max(1, n_steps // 20)
+        for k in range(0, n_steps, stride):
+            progress(k / n_steps)
+            advance(k, k + stride if k + stride < n_steps else n_steps + 1)
+        progress(1.0)
+    _write_back(controller, code, law_state, signal, single)
+    if single:
+        signals = {}
+        if signal_name and not divergence_time[0] == 0.0:
+            signals = {signal_name: rec_sig[0]}
+        out = {
+            "state": rec_x[0],
+            "u": rec_u[0],
+            "u1_commanded": rec_cmd[0],
+            "diverged": bool(diverged[0]),
+            "divergence_time": float(divergence_time[0]),
+            "signals": signals,
+            "peak_thrust": float(acc[0, 0]),
+            "control_total_variation": float(acc[0, 1]),
+            "time_at_limit": float(acc[0, 2]),
+        }
+    else:
+        out = {
+            "state": rec_x,
+            "u": rec_u,
+            "u1_commanded": rec_cmd,
+            "diverged": diverged,
+            "divergence_time": divergence_time,
+            "signals": {signal_name: rec_sig} if signal_name else {},
+            "peak_thrust": acc[:, 0].copy(),
+            "control_total_variation": acc[:, 1].copy(),
+            "time_at_limit": acc[:, 2].copy(),
+        }
+    if metric_on:
+        out["metric_rows"] = met
+    return out
+
+
+def _write_back(controller: Any, code: int, state: np.ndarray, signal: np.ndarray, single: bool):
+    # Leave the law as the pure-Python engine would (its state after the last sample).
+    def value(column: np.ndarray) -> Any:
+        return float(column[0]) if single else column.copy()
+
+    if code == 1:
+        controller._integral = value(state[:, 0])
+        if controller.derivative_filter is not None:
+            controller._filtered_derivative = value(state[:, 1])
+    elif code == 2:
+        controller._s = value(state[:, 0])

@@ -1,0 +1,788 @@
+"""numba kernels of the sample-and-hold engine on the hover plant, eq. (18).
+
+This module imports numba at import time; :mod:`quadanalysis.compiled` imports it only when a
+compiled run is asked for, so that ``import quadanalysis`` stays free of numba.
+
+Every kernel repeats the floating-point operations of the pure-Python engine
+(:mod:`quadanalysis.simulate`) and of the laws in :mod:`quadanalysis.controllers` in the same
+order, with no fast-math and numpy's error model (a division by zero gives inf/NaN as numpy
+does instead of raising), so that both paths give the same numbers. Runs are independent:
+the loop is over runs outside and over plant steps inside, and a run stops at its divergence
+(the pure-Python batch freezes it instead; what is recorded is the same).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from quadanalysis.compiled.online import (
+    M_AT_LIMIT,
+    M_BEST_X,
+    M_E0,
+    M_E1,
+    M_E_PREV,
+    M_ENERGY,
+    M_IAE,
+    M_ISE,
+    M_ITAE,
+    M_LAST_OUT,
+    M_MAX_ABS,
+    M_PEAK_TIME,
+    M_PEAK_U,
+    M_PEAK_Y,
+    M_RISE_HIGH,
+    M_RISE_LOW,
+    M_TAIL_COUNT,
+    M_TAIL_SUM,
+    M_TV,
+    M_U_PREV,
+    M_X_PREV,
+    N_METRIC_SLOTS,
+    N_PARAMETER_SLOTS,
+    Q_ATOL,
+    Q_BAND,
+    Q_HIGH,
+    Q_HOVER,
+    Q_LIMITED,
+    Q_LOW,
+    Q_RISE_HIGH,
+    Q_RISE_LOW,
+    Q_SPAN,
+    Q_TAIL_START,
+    Q_Y0,
+)
+
+# Law codes (see quadanalysis.compiled.law_spec).
+LAW_CONSTANT, LAW_PID, LAW_SMC = 0, 1, 2
+# PID parameter slots.
+P_KP, P_KI, P_KD, P_DT, P_HOVER, P_FILTER, P_TF, P_AW, P_AW_LOW, P_AW_HIGH, P_TT = range(11)
+N_LAW_PARAMETERS = 11  # every law's parameter array is padded to this length
+# SMC parameter slots.
+S_KA, S_KB, S_C, S_SWITCH, S_PHI, S_M, S_G = range(7)
+_LANES = 8  # runs advanced side by side
+_BLOCK = 8  # runs per parallel work item
+_JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+
+
+@njit(inline="always", **_JIT)
+def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
+    """(U1 commanded, recorded signal, new law state s0..s2) of one sample.
+
+    The law state stays in scalars (registers) across the loop: kept in an array, its
+    store and reload every step tripled the cost of a step.
+    """
+    if code == LAW_PID:
+        # s0: integral term (N); s1: filtered ė (m/s); s2: 1 once the filter is primed.
+        error = z - z_d
+        error_rate = z_dot - z_d_dot
+        dt = par[P_DT]
+        if par[P_FILTER] != 0.0:
+            if s2 == 0.0:
+                s1 = error_rate
+                s2 = 1.0
+            weight = dt / (par[P_TF] + dt)
+            s1 = s1 + weight * (error_rate - s1)
+            error_rate = s1
+        integral = s0 + par[P_KI] * dt * error
+        hover = par[P_HOVER]
+        thrust = hover + par[P_KP] * error + par[P_KD] * error_rate + integral
+        mode = par[P_AW]
+        if mode != 0.0:
+            low = par[P_AW_LOW]
+            high = par[P_AW_HIGH]
+            if mode == 1.0:
+                if (thrust > high and error > 0) or (thrust < low and error < 0):
+                    integral = s0
+                thrust = hover + par[P_KP] * error + par[P_KD] * error_rate + integral
+            else:
+                saturated = thrust
+                if saturated < low:
+                    saturated = low
+                if saturated > high:
+                    saturated = high
+                integral = integral + dt * (saturated - thrust) / par[P_TT]
+        return thrust, integral, integral, s1, s2
+    if code == LAW_SMC:
+        error = z - z_d
+        error_rate = z_dot - z_d_dot
+        c = par[S_C]
+        s = error_rate + c * error
+        switch = par[S_SWITCH]
+        if switch == 0.0:
+            sw = (1.0 if s > 0.0 else 0.0) - (1.0 if s < 0.0 else 0.0)
+        else:
+            ratio = s / par[S_PHI]
+            if switch == 1.0:
+                # min(max(ratio, -1), 1) of the float path, NaN kept as NaN.
+                sw = ratio
+                if -1.0 > sw:
+                    sw = -1.0
+                if sw > 1.0:
+                    sw = 1.0
+            else:
+                sw = math.tanh(ratio)
+        # Level attitude on the hover plant: the divisor cos φ cos θ is exactly 1.
+        thrust = (par[S_M] / 1.0) * (
+            par[S_KB] * s + par[S_KA] * sw + c * error_rate + par[S_G] - z_d_ddot
+        )
+        return thrust, s, s, s1, s2
+    return par[0], 0.0, s0, s1, s2
+
+
+@njit(**_JIT)
+def _crossing(met, i, slot, level, k, t, t_prev, x):
+    # First sample at or above ``level``, interpolated back to the crossing (metrics.py).
+    if math.isnan(met[i, slot]) and x >= level:
+        if k == 0:
+            met[i, slot] = t
+        else:
+            x0 = met[i, M_X_PREV]
+            frac = (level - x0) / (x - x0)
+            if math.isnan(frac):
+                frac = 0.0
+            frac = min(max(frac, 0.0), 1.0)
+            met[i, slot] = t_prev + frac * (t - t_prev)
+
+
+@njit(**_JIT)
+def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
+    """Fold sample k (time t, s) of run i into its online metrics (see metrics.py)."""
+    e = y - y_ref
+    ae = abs(e)
+    if k == 0:
+        met[i, M_E_PREV] = e
+        met[i, M_U_PREV] = u1
+        met[i, M_MAX_ABS] = ae
+        met[i, M_PEAK_U] = u1
+        met[i, M_LAST_OUT] = -1.0
+        met[i, M_BEST_X] = -math.inf
+        met[i, M_RISE_LOW] = math.nan
+        met[i, M_RISE_HIGH] = math.nan
+    else:
+        dt_prev = t - t_prev
+        e_prev = met[i, M_E_PREV]
+        ae_prev = abs(e_prev)
+        met[i, M_IAE] += 0.5 * (ae + ae_prev) * dt_prev
+        met[i, M_ISE] += 0.5 * (e**2 + e_prev**2) * dt_prev
+        # (t - t0)|e| with t0 = 0
+        met[i, M_ITAE] += 0.5 * (t * ae + t_prev * ae_prev) * dt_prev
+        if ae > met[i, M_MAX_ABS]:
+            met[i, M_MAX_ABS] = ae
+        u_prev = met[i, M_U_PREV]
+        hover = qp[Q_HOVER]
+        met[i, M_ENERGY] += 0.5 * ((u1 - hover) ** 2 + (u_prev - hover) ** 2) * dt_prev
+        met[i, M_TV] += abs(u1 - u_prev)
+        if u1 > met[i, M_PEAK_U]:
+            met[i, M_PEAK_U] = u1
+        if qp[Q_LIMITED] != 0.0:
+            atol = qp[Q_ATOL]
+            now = 1.0 if (abs(u1 - qp[Q_LOW]) <= atol or abs(u1 - qp[Q_HIGH]) <= atol) else 0.0
+            before = (
+                1.0
+                if (abs(u_prev - qp[Q_LOW]) <= atol or abs(u_prev - qp[Q_HIGH]) <= atol)
+                else 0.0
+            )
+            met[i, M_AT_LIMIT] += 0.5 * (now + before) * dt_prev
+        met[i, M_E_PREV] = e
+        met[i, M_U_PREV] = u1
+    span = qp[Q_SPAN]
+    if span != 0.0:
+        x = (y - qp[Q_Y0]) / span
+        _crossing(met, i, M_RISE_LOW, qp[Q_RISE_LOW], k, t, t_prev, x)
+        _crossing(met, i, M_RISE_HIGH, qp[Q_RISE_HIGH], k, t, t_prev, x)
+        if x > met[i, M_BEST_X]:
+            met[i, M_BEST_X] = x
+            met[i, M_PEAK_TIME] = t
+            met[i, M_PEAK_Y] = y
+        err = x - 1.0
+        if k > 0 and met[i, M_LAST_OUT] == k - 1:
+            met[i, M_E1] = err
+        if abs(err) > qp[Q_BAND]:
+            met[i, M_LAST_OUT] = k
+            met[i, M_E0] = err
+            met[i, M_E1] = err
+        met[i, M_X_PREV] = x
+    if in_tail:
+        met[i, M_TAIL_SUM] += y
+        met[i, M_TAIL_COUNT] += 1.0
+
+
+@njit(**_JIT)
+def _hover_range(
+    i_start,
+    i_stop,
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    refs,
+    mass,
+    g,
+    law,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """Runs i_start <= i < i_stop of :func:`hover_runs`."""
+    half_h2 = 0.5 * h * h
+    ctrl_dt = h * ctrl_ratio
+    tail_start = metric_par[Q_TAIL_START]
+    has_signal = rec_sig.shape[0] > 0
+    # The law's parameters as a tuple of scalars: loop-invariant registers, where loads from
+    # an array would be repeated after every record store (possible aliasing).
+    lp = (
+        law_par[0],
+        law_par[1],
+        law_par[2],
+        law_par[3],
+        law_par[4],
+        law_par[5],
+        law_par[6],
+        law_par[7],
+        law_par[8],
+        law_par[9],
+        law_par[10],
+    )
+    for i in range(i_start, i_stop):
+        if diverged[i]:
+            continue
+        z = x[i, 0]
+        z_dot = x[i, 1]
+        u1 = held[i, 0]
+        u1_cmd = held[i, 1]
+        peak = acc[i, 0]
+        variation = acc[i, 1]
+        at_limit = acc[i, 2]
+        sig = signal[i]
+        m = mass[i]
+        row = rec_index[i]
+        s0 = law_state[i, 0]
+        s1 = law_state[i, 1]
+        s2 = law_state[i, 2]
+        # Position in the controller and record periods, kept as counters: an integer
+        # division per plant step costs more than the plant step itself.
+        phase_c = k_start % ctrl_ratio
+        phase_r = k_start % rec_ratio
+        j = k_start // ctrl_ratio
+        r = k_start // rec_ratio
+        for k in range(k_start, k_stop):
+            t = k * h
+            recorded = phase_r == 0
+            if (phase_c == 0 and k < n_steps) or k == 0:
+                if single:
+                    finite = math.isfinite(z + z_dot)
+                else:
+                    finite = math.isfinite(z) and math.isfinite(z_dot)
+                if not (abs(z - refs[j, 0]) <= bound and finite):
+                    diverged[i] = True
+                    divergence_time[i] = t
+                    break
+                previous = u1
+                u1_cmd, sig, s0, s1, s2 = _law(
+                    law, lp, s0, s1, s2, z, z_dot, refs[j, 0], refs[j, 1], refs[j, 2]
+                )
+                u1 = u1_cmd
+                if u1_cmd < low:
+                    u1 = low
+                elif u1_cmd > high:
+                    u1 = high
+                if single:
+                    if u1 > peak:
+                        peak = u1
+                elif math.isnan(u1) or math.isnan(peak):
+                    peak = math.nan
+                elif u1 > peak:
+                    peak = u1
+                if k > 0:
+                    variation += abs(u1 - previous)
+                if limited and (u1 - low <= limit_tolerance or high - u1 <= limit_tolerance):
+                    at_limit += ctrl_dt
+            elif recorded or k == n_steps:
+                if single:
+                    finite = math.isfinite(z + z_dot)
+                else:
+                    finite = math.isfinite(z) and math.isfinite(z_dot)
+                if not (abs(z - refs[j, 0]) <= bound and finite):
+                    diverged[i] = True
+                    divergence_time[i] = t
+                    break
+            if recorded:
+                if row >= 0:
+                    rec_x[row, r, 0] = z
+                    rec_x[row, r, 1] = z_dot
+                    rec_u[row, r, 0] = u1
+                    rec_u[row, r, 1] = 0.0
+                    rec_u[row, r, 2] = 0.0
+                    rec_u[row, r, 3] = 0.0
+                    rec_cmd[row, r] = u1_cmd
+                    if has_signal:
+                        rec_sig[row, r] = sig
+                r += 1
+            if metric_on:
+                _metric_sample(
+                    met, i, metric_par, k, t, (k - 1) * h, z, z_fine[k], u1, k >= tail_start
+                )
+            if k == n_steps:
+                break
+            acceleration = g - u1 / m
+            z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration
+            phase_c += 1
+            if phase_c == ctrl_ratio:
+                phase_c = 0
+                j += 1
+            phase_r += 1
+            if phase_r == rec_ratio:
+                phase_r = 0
+        if diverged[i] and row >= 0:
+            # Records from the divergence on are NaN (the arrays arrive uninitialised).
+            for q in range(r, rec_x.shape[1]):
+                for c in range(2):
+                    rec_x[row, q, c] = math.nan
+                for c in range(4):
+                    rec_u[row, q, c] = math.nan
+                rec_cmd[row, q] = math.nan
+                if has_signal:
+                    rec_sig[row, q] = math.nan
+        law_state[i, 0] = s0
+        law_state[i, 1] = s1
+        law_state[i, 2] = s2
+        x[i, 0] = z
+        x[i, 1] = z_dot
+        held[i, 0] = u1
+        held[i, 1] = u1_cmd
+        acc[i, 0] = peak
+        acc[i, 1] = variation
+        acc[i, 2] = at_limit
+        signal[i] = sig
+
+
+@njit(**_JIT)
+def _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal):
+    # Records from a divergence on are NaN (the arrays arrive uninitialised).
+    for q in range(r, rec_x.shape[1]):
+        for c in range(2):
+            rec_x[row, q, c] = math.nan
+        for c in range(4):
+            rec_u[row, q, c] = math.nan
+        rec_cmd[row, q] = math.nan
+        if has_signal:
+            rec_sig[row, q] = math.nan
+
+
+@njit(**_JIT)
+def _hover_lockstep(
+    i_start,
+    i_stop,
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    refs,
+    mass,
+    g,
+    law,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """Runs i_start <= i < i_stop of :func:`hover_runs`, advanced together step by step.
+
+    One run's step is a chain of dependent operations (error, law, division by the mass,
+    update), so a lone run waits on latency; a few runs side by side fill the pipeline, about
+    twice the throughput. Each run still sees exactly the operations of :func:`_hover_range`.
+    Batches only (``single`` is False).
+    """
+    half_h2 = 0.5 * h * h
+    ctrl_dt = h * ctrl_ratio
+    tail_start = metric_par[Q_TAIL_START]
+    has_signal = rec_sig.shape[0] > 0
+    lp = (
+        law_par[0],
+        law_par[1],
+        law_par[2],
+        law_par[3],
+        law_par[4],
+        law_par[5],
+        law_par[6],
+        law_par[7],
+        law_par[8],
+        law_par[9],
+        law_par[10],
+    )
+    phase_c = k_start % ctrl_ratio
+    phase_r = k_start % rec_ratio
+    j = k_start // ctrl_ratio
+    r = k_start // rec_ratio
+    for k in range(k_start, k_stop):
+        t = k * h
+        recorded = phase_r == 0
+        control = (phase_c == 0 and k < n_steps) or k == 0
+        check = control or recorded or k == n_steps
+        z_d = refs[j, 0]
+        for i in range(i_start, i_stop):
+            if diverged[i]:
+                continue
+            z = x[i, 0]
+            z_dot = x[i, 1]
+            row = rec_index[i]
+            if check and not (abs(z - z_d) <= bound and math.isfinite(z) and math.isfinite(z_dot)):
+                diverged[i] = True
+                divergence_time[i] = t
+                if row >= 0:
+                    _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal)
+                continue
+            if control:
+                previous = held[i, 0]
+                u1_cmd, sig, s0, s1, s2 = _law(
+                    law,
+                    lp,
+                    law_state[i, 0],
+                    law_state[i, 1],
+                    law_state[i, 2],
+                    z,
+                    z_dot,
+                    z_d,
+                    refs[j, 1],
+                    refs[j, 2],
+                )
+                law_state[i, 0] = s0
+                law_state[i, 1] = s1
+                law_state[i, 2] = s2
+                u1 = u1_cmd
+                if u1_cmd < low:
+                    u1 = low
+                elif u1_cmd > high:
+                    u1 = high
+                peak = acc[i, 0]
+                if math.isnan(u1) or math.isnan(peak):
+                    acc[i, 0] = math.nan
+                elif u1 > peak:
+                    acc[i, 0] = u1
+                if k > 0:
+                    acc[i, 1] += abs(u1 - previous)
+                if limited and (u1 - low <= limit_tolerance or high - u1 <= limit_tolerance):
+                    acc[i, 2] += ctrl_dt
+                held[i, 0] = u1
+                held[i, 1] = u1_cmd
+                signal[i] = sig
+            else:
+                u1 = held[i, 0]
+            if recorded and row >= 0:
+                rec_x[row, r, 0] = z
+                rec_x[row, r, 1] = z_dot
+                rec_u[row, r, 0] = u1
+                rec_u[row, r, 1] = 0.0
+                rec_u[row, r, 2] = 0.0
+                rec_u[row, r, 3] = 0.0
+                rec_cmd[row, r] = held[i, 1]
+                if has_signal:
+                    rec_sig[row, r] = signal[i]
+            if metric_on:
+                _metric_sample(
+                    met, i, metric_par, k, t, (k - 1) * h, z, z_fine[k], u1, k >= tail_start
+                )
+            if k < n_steps:
+                acceleration = g - u1 / mass[i]
+                x[i, 0] = z + h * z_dot + half_h2 * acceleration
+                x[i, 1] = z_dot + h * acceleration
+        if recorded:
+            r += 1
+        if k == n_steps:
+            break
+        phase_c += 1
+        if phase_c == ctrl_ratio:
+            phase_c = 0
+            j += 1
+        phase_r += 1
+        if phase_r == rec_ratio:
+            phase_r = 0
+
+
+@njit(**_JIT)
+def hover_runs(
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    refs,
+    mass,
+    g,
+    law,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """Advance every live run over plant steps k_start <= k < k_stop (k_stop <= n_steps + 1).
+
+    Arrays are updated in place: ``x`` (N, 2) the state, ``held`` (N, 2) the held U1 and the
+    commanded U1, ``acc`` (N, 3) peak thrust, total variation and time at a limit, ``signal``
+    (N,) the law's recorded signal, ``law_state`` (N, 3), ``diverged``/``divergence_time``;
+    records go to row ``rec_index[i]`` (-1: not kept) of ``rec_*``; online metrics to ``met``.
+    """
+    if single:
+        _hover_range(
+            0,
+            x.shape[0],
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            ctrl_ratio,
+            rec_ratio,
+            refs,
+            mass,
+            g,
+            law,
+            law_par,
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limited,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
+        return
+    n_runs = x.shape[0]
+    for start in range(0, n_runs, _LANES):
+        _hover_lockstep(
+            start,
+            min(start + _LANES, n_runs),
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            ctrl_ratio,
+            rec_ratio,
+            refs,
+            mass,
+            g,
+            law,
+            law_par,
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limited,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
+
+
+@njit(parallel=True, **_JIT)
+def hover_runs_parallel(
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    refs,
+    mass,
+    g,
+    law,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """:func:`hover_runs` with the runs shared among threads (runs are independent, so the
+    result does not depend on the number of threads)."""
+    n_runs = x.shape[0]
+    n_blocks = (n_runs + _BLOCK - 1) // _BLOCK
+    for b in prange(n_blocks):
+        _hover_lockstep(
+            b * _BLOCK,
+            min((b + 1) * _BLOCK, n_runs),
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            ctrl_ratio,
+            rec_ratio,
+            refs,
+            mass,
+            g,
+            law,
+            law_par,
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limited,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel with the argument types the engine uses."""
+    empty3 = np.zeros((0, 1, 2))
+    hover_runs(
+        0,
+        2,
+        1,
+        1e-3,
+        1,
+        1,
+        np.zeros((2, 3)),
+        np.ones(1),
+        9.81,
+        1,
+        np.zeros(N_LAW_PARAMETERS),
+        np.zeros((1, 3)),
+        np.zeros((1, 2)),
+        np.zeros((1, 2)),
+        np.zeros((1, 3)),
+        np.zeros(1),
+        np.zeros(1, dtype=np.bool_),
+        np.zeros(1),
+        False,
+        -math.inf,
+        math.inf,
+        1e-9,
+        100.0,
+        True,
+        np.full(1, -1, dtype=np.int64),
+        empty3,
+        np.zeros((0, 1, 4)),
+        np.zeros((0, 1)),
+        np.zeros((0, 1)),
+        False,
+        np.zeros(2),
+        np.zeros(N_PARAMETER_SLOTS),
+        np.zeros((1, N_METRIC_SLOTS)),
+    )
