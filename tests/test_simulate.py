@@ -1,4 +1,8 @@
-"""Tests of quadanalysis.simulate: RK4, the plants, the sample-and-hold engine, its results."""
+"""Tests of quadanalysis.simulate: RK4, the plants, the sample-and-hold engine, its results.
+
+Every test runs twice: on the pure-Python engine (``QUADANALYSIS_JIT=0``) and on the compiled
+kernels (skipped without numba), so that each behaviour is checked on both paths.
+"""
 
 from __future__ import annotations
 
@@ -29,6 +33,15 @@ from quadanalysis.simulate import (
 
 P = QuadParams()
 G = P.g
+
+
+@pytest.fixture(autouse=True, params=["python", "compiled"])
+def engine(request, monkeypatch):
+    """Select the engine through the environment, as a user would."""
+    if request.param == "compiled":
+        pytest.importorskip("numba")
+    monkeypatch.setenv("QUADANALYSIS_JIT", "1" if request.param == "compiled" else "0")
+    return request.param
 HOLD = Step(final=0.0)
 relaxed = settings(deadline=None, max_examples=8)
 

@@ -35,11 +35,13 @@ from quadanalysis.compiled.online import (
     M_PEAK_Y,
     M_RISE_HIGH,
     M_RISE_LOW,
+    M_SPAN,
     M_TAIL_COUNT,
     M_TAIL_SUM,
     M_TV,
     M_U_PREV,
     M_X_PREV,
+    M_Y0,
     N_METRIC_SLOTS,
     N_PARAMETER_SLOTS,
     Q_ATOL,
@@ -50,9 +52,8 @@ from quadanalysis.compiled.online import (
     Q_LOW,
     Q_RISE_HIGH,
     Q_RISE_LOW,
-    Q_SPAN,
     Q_TAIL_START,
-    Q_Y0,
+    Q_YF,
 )
 
 # Law codes (see quadanalysis.compiled.law_spec).
@@ -153,6 +154,8 @@ def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
     e = y - y_ref
     ae = abs(e)
     if k == 0:
+        met[i, M_Y0] = y
+        met[i, M_SPAN] = qp[Q_YF] - y
         met[i, M_E_PREV] = e
         met[i, M_U_PREV] = u1
         met[i, M_MAX_ABS] = ae
@@ -188,9 +191,9 @@ def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
             met[i, M_AT_LIMIT] += 0.5 * (now + before) * dt_prev
         met[i, M_E_PREV] = e
         met[i, M_U_PREV] = u1
-    span = qp[Q_SPAN]
+    span = met[i, M_SPAN]
     if span != 0.0:
-        x = (y - qp[Q_Y0]) / span
+        x = (y - met[i, M_Y0]) / span
         _crossing(met, i, M_RISE_LOW, qp[Q_RISE_LOW], k, t, t_prev, x)
         _crossing(met, i, M_RISE_HIGH, qp[Q_RISE_HIGH], k, t, t_prev, x)
         if x > met[i, M_BEST_X]:

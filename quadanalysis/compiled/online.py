@@ -1,7 +1,8 @@
 """Response metrics folded in sample by sample, so that a batch need not keep its traces.
 
-The metrics are those of :func:`quadanalysis.metrics.response_metrics` (``kind="step"``) on
-the trace sampled at every plant step, with the same definitions, except ``lag`` (a search
+The metrics are those of :func:`quadanalysis.metrics.response_metrics` (``kind="step"``, the
+step from each run's own z at t = 0 to the final reference, as the robustness campaigns take
+it) on z and z_d sampled at every plant step, with the same definitions, except ``lag`` (a search
 over shifted copies of the whole trace, which no running sum gives). Each run keeps one row
 of :data:`N_METRIC_SLOTS` floats, whatever the duration: memory is linear in the number of
 runs and independent of the length of the run.
@@ -48,12 +49,12 @@ ONLINE_METRIC_KEYS: tuple[str, ...] = tuple(k for k in RESPONSE_METRIC_KEYS if k
     M_E1,
     M_TAIL_SUM,
     M_TAIL_COUNT,
-) = range(21)
-N_METRIC_SLOTS = 21
+    M_Y0,
+    M_SPAN,
+) = range(23)
+N_METRIC_SLOTS = 23
 # Parameter slots (shared by every run).
 (
-    Q_Y0,
-    Q_SPAN,
     Q_BAND,
     Q_TAIL_START,
     Q_HOVER,
@@ -64,8 +65,8 @@ N_METRIC_SLOTS = 21
     Q_RISE_LOW,
     Q_RISE_HIGH,
     Q_YF,
-) = range(12)
-N_PARAMETER_SLOTS = 12
+) = range(10)
+N_PARAMETER_SLOTS = 10
 
 _RISE_LOW, _RISE_HIGH = 0.1, 0.9  # as in quadanalysis.metrics
 _STEADY_FRACTION = 0.05
@@ -80,7 +81,7 @@ def parameters(
     limits: tuple[float, float] | None,
     band: float,
 ) -> np.ndarray:
-    """The shared parameter row: step from ``z_fine[0]`` to ``z_fine[-1]`` (m), band, etc.
+    """The shared parameter row: the final reference ``z_fine[-1]`` (m), the band, etc.
 
     Parameters
     ----------
@@ -102,9 +103,7 @@ def parameters(
     t = np.arange(n_steps + 1) * plant_step
     tail = t >= t[-1] - _STEADY_FRACTION * (t[-1] - t[0])
     q = np.zeros(N_PARAMETER_SLOTS)
-    q[Q_Y0] = z_fine[0]
     q[Q_YF] = z_fine[-1]
-    q[Q_SPAN] = z_fine[-1] - z_fine[0]
     q[Q_BAND] = band
     q[Q_TAIL_START] = float(np.argmax(tail))
     q[Q_HOVER] = hover_thrust
@@ -133,11 +132,13 @@ class OnlineMetrics:
     def sample(self, k: int, t: float, t_prev: float, y: Any, y_ref: float, u1: Any) -> None:
         """Fold in plant-step sample k at time t (s): z (m) and the applied U1 (N) per run."""
         m, q = self.rows, self.q
-        y = np.asarray(y, dtype=float)
-        u1 = np.asarray(u1, dtype=float)
+        y = np.atleast_1d(np.asarray(y, dtype=float))
+        u1 = np.atleast_1d(np.asarray(u1, dtype=float))
         e = y - y_ref
         ae = np.abs(e)
         if k == 0:
+            m[:, M_Y0] = y
+            m[:, M_SPAN] = q[Q_YF] - y
             m[:, M_E_PREV] = e
             m[:, M_U_PREV] = u1
             m[:, M_MAX_ABS] = ae
@@ -166,33 +167,34 @@ class OnlineMetrics:
                 m[:, M_AT_LIMIT] += 0.5 * (now * 1.0 + before * 1.0) * dt
             m[:, M_E_PREV] = e
             m[:, M_U_PREV] = u1
-        span = q[Q_SPAN]
-        if span != 0.0:
-            x = (y - q[Q_Y0]) / span
-            for slot, level in ((M_RISE_LOW, q[Q_RISE_LOW]), (M_RISE_HIGH, q[Q_RISE_HIGH])):
-                first = np.isnan(m[:, slot]) & (x >= level)
-                if first.any():
-                    if k == 0:
-                        m[first, slot] = t
-                    else:
-                        x0 = m[first, M_X_PREV]
-                        with np.errstate(divide="ignore", invalid="ignore"):
-                            frac = (level - x0) / (x[first] - x0)
-                        frac = np.clip(np.nan_to_num(frac), 0.0, 1.0)
-                        m[first, slot] = t_prev + frac * (t - t_prev)
-            better = x > m[:, M_BEST_X]
-            m[better, M_BEST_X] = x[better]
-            m[better, M_PEAK_TIME] = t
-            m[better, M_PEAK_Y] = y[better]
-            err = x - 1.0
-            if k > 0:
-                follows = m[:, M_LAST_OUT] == k - 1
-                m[follows, M_E1] = err[follows]
-            out = np.abs(err) > q[Q_BAND]
-            m[out, M_LAST_OUT] = k
-            m[out, M_E0] = err[out]
-            m[out, M_E1] = err[out]
-            m[:, M_X_PREV] = x
+        span = m[:, M_SPAN]
+        step = span != 0.0  # a zero step has no step metrics (NaN at the end)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = (y - m[:, M_Y0]) / np.where(step, span, 1.0)
+        for slot, level in ((M_RISE_LOW, q[Q_RISE_LOW]), (M_RISE_HIGH, q[Q_RISE_HIGH])):
+            first = step & np.isnan(m[:, slot]) & (x >= level)
+            if first.any():
+                if k == 0:
+                    m[first, slot] = t
+                else:
+                    x0 = m[first, M_X_PREV]
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        frac = (level - x0) / (x[first] - x0)
+                    frac = np.clip(np.nan_to_num(frac), 0.0, 1.0)
+                    m[first, slot] = t_prev + frac * (t - t_prev)
+        better = step & (x > m[:, M_BEST_X])
+        m[better, M_BEST_X] = x[better]
+        m[better, M_PEAK_TIME] = t
+        m[better, M_PEAK_Y] = y[better]
+        err = x - 1.0
+        if k > 0:
+            follows = step & (m[:, M_LAST_OUT] == k - 1)
+            m[follows, M_E1] = err[follows]
+        out = step & (np.abs(err) > q[Q_BAND])
+        m[out, M_LAST_OUT] = k
+        m[out, M_E0] = err[out]
+        m[out, M_E1] = err[out]
+        m[:, M_X_PREV] = x
         if k >= q[Q_TAIL_START]:
             m[:, M_TAIL_SUM] += y
             m[:, M_TAIL_COUNT] += 1.0
@@ -228,24 +230,22 @@ def finish(
             "time_at_limit": m[:, M_AT_LIMIT].copy(),
         }
         out["steady_state_error"] = q[Q_YF] - m[:, M_TAIL_SUM] / m[:, M_TAIL_COUNT]
-        if q[Q_SPAN] == 0.0:
-            nan = np.full(m.shape[0], np.nan)
-            for key in ("rise_time", "settling_time", "overshoot_pct", "peak_time", "peak"):
-                out[key] = nan.copy()
-        else:
-            out["rise_time"] = m[:, M_RISE_HIGH] - m[:, M_RISE_LOW]
-            last = m[:, M_LAST_OUT]
-            e0, e1 = m[:, M_E0], m[:, M_E1]
-            target = np.sign(e0) * q[Q_BAND]
-            frac = np.clip(np.nan_to_num((e0 - target) / (e0 - e1)), 0.0, 1.0)
-            t_last = last * plant_step
-            t_next = (last + 1.0) * plant_step
-            settle = t_last + frac * (t_next - t_last)
-            settle = np.where(last == last_index, np.nan, settle)
-            out["settling_time"] = np.where(last < 0.0, 0.0, settle)
-            out["overshoot_pct"] = 100.0 * np.maximum(0.0, m[:, M_BEST_X] - 1.0)
-            out["peak_time"] = m[:, M_PEAK_TIME].copy()
-            out["peak"] = m[:, M_PEAK_Y].copy()
+        out["rise_time"] = m[:, M_RISE_HIGH] - m[:, M_RISE_LOW]
+        last = m[:, M_LAST_OUT]
+        e0, e1 = m[:, M_E0], m[:, M_E1]
+        target = np.sign(e0) * q[Q_BAND]
+        frac = np.clip(np.nan_to_num((e0 - target) / (e0 - e1)), 0.0, 1.0)
+        t_last = last * plant_step
+        t_next = (last + 1.0) * plant_step
+        settle = t_last + frac * (t_next - t_last)
+        settle = np.where(last == last_index, np.nan, settle)
+        out["settling_time"] = np.where(last < 0.0, 0.0, settle)
+        out["overshoot_pct"] = 100.0 * np.maximum(0.0, m[:, M_BEST_X] - 1.0)
+        out["peak_time"] = m[:, M_PEAK_TIME].copy()
+        out["peak"] = m[:, M_PEAK_Y].copy()
+        zero = m[:, M_SPAN] == 0.0
+        for key in ("rise_time", "settling_time", "overshoot_pct", "peak_time", "peak"):
+            out[key] = np.where(zero, np.nan, out[key])
     bad = (
         np.asarray(diverged, dtype=bool).reshape(-1)
         | ~np.isfinite(m[:, M_ISE])

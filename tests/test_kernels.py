@@ -1,0 +1,189 @@
+"""The compiled kernels (quadanalysis.compiled) against the pure-Python engine.
+
+The pure-Python engine is the reference: the kernels must give the same runs to 1e-12 on
+every controller option they cover, on every vehicle preset and scenario, singly and in
+batches, and fall back to it for whatever they do not cover.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from quadanalysis import compiled
+from quadanalysis.controllers.pid import PID
+from quadanalysis.controllers.smc import SMC
+from quadanalysis.params import QuadParams
+from quadanalysis.references import Sinusoid, Step, Trapezoid
+from quadanalysis.simulate import FullPlant, HoverPlant, OpenLoop, SimulationError, simulate
+
+numba = pytest.importorskip("numba")
+
+SCENARIOS = {
+    "step": (Step(final=-1.0), 3.0),
+    "trapezoid": (Trapezoid(target=-5.0, rate=1.0, t_start=0.5, hold=1.0), 12.0),
+    "sine": (Sinusoid(amplitude=1.0, period=10.0, offset=-1.0, phase=math.pi / 2), 4.0),
+}
+LAWS = {
+    "pid": lambda p: PID(p),
+    "pid-filter-clamping": lambda p: PID(p, derivative_filter=0.02, anti_windup="clamping"),
+    "pid-back-calculation": lambda p: PID(p, anti_windup="back-calculation", dt=5e-3),
+    "smc-sgn": lambda p: SMC(p),
+    "smc-sat": lambda p: SMC(p, switching="sat"),
+    "smc-tanh": lambda p: SMC(p, switching="tanh", boundary_layer=0.05),
+    "open-loop": lambda p: OpenLoop(p, thrust=1.05 * p.hover_thrust),
+}
+PRESETS = ("os4", "os4-ii", "luukkonen-2011")
+
+
+def assert_equal_runs(a, b, tol=1e-12):
+    """Two results (single or batch) equal to ``tol`` (absolute and relative), NaN for NaN."""
+    assert a.t.shape == b.t.shape and np.array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.reference, b.reference)
+    for name in ("state", "u", "u1_commanded"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=tol, atol=tol)
+    assert set(a.signals) == set(b.signals)
+    for key in a.signals:
+        np.testing.assert_allclose(a.signals[key], b.signals[key], rtol=tol, atol=tol)
+    np.testing.assert_array_equal(a.diverged, b.diverged)
+    np.testing.assert_array_equal(a.divergence_time, b.divergence_time)
+    for name in ("peak_thrust", "control_total_variation", "time_at_limit"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=tol, atol=tol)
+
+
+def both(make, reference, duration, **options):
+    fast = simulate(make(), reference, duration, jit=True, **options)
+    slow = simulate(make(), reference, duration, jit=False, **options)
+    assert fast.engine == "compiled" and slow.engine == "python"
+    return fast, slow
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_single_runs_equal_the_python_engine(law, scenario, preset):
+    p = QuadParams.preset(preset)
+    reference, duration = SCENARIOS[scenario]
+    saturate = law.startswith("smc") or "back" in law  # limits active in some of the runs
+    fast, slow = both(lambda: LAWS[law](p), reference, duration, saturate=saturate)
+    assert_equal_runs(fast, slow)
+    assert np.isfinite(fast.z).all()  # a meaningful comparison, not NaN against NaN
+
+
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_batches_of_off_nominal_vehicles_equal_the_python_engine(law):
+    p = QuadParams.preset("os4")
+    rng = np.random.default_rng(7)
+    n = 21  # more than one block of runs advanced side by side, and a partial block
+    mass = p.m * rng.uniform(0.7, 1.3, n)
+    x0 = np.column_stack([rng.uniform(-1.0, 1.0, n), rng.uniform(-1.0, 1.0, n)])
+    x0[4, 1] = 5000.0  # this run leaves the 100 m bound within the first samples
+    reference, duration = SCENARIOS["trapezoid"]
+    fast, slow = both(
+        lambda: LAWS[law](p),
+        reference,
+        4.0,
+        plant=HoverPlant(p, mass=mass),
+        x0=x0,
+        record_step=0.01,
+        saturate=True,
+    )
+    assert_equal_runs(fast, slow)
+    assert fast.diverged[4] and fast.diverged.sum() == 1
+    assert np.isnan(fast.state[4, -1]).all() and np.isfinite(fast.state[5]).all()
+
+
+def test_many_runs_use_threads_and_give_the_same_numbers():
+    # Past the threading threshold the runs are shared among threads: same numbers.
+    p = QuadParams.preset("os4")
+    n = 600
+    mass = p.m * np.linspace(0.7, 1.3, n)
+    plant = HoverPlant(p, mass=mass)
+    batch = simulate(PID(p), Step(final=-1.0), 1.0, plant=plant, batch_size=n, record_step=0.1)
+    for i in (0, 299, 599):
+        one = simulate(PID(p), Step(final=-1.0), 1.0, plant=HoverPlant(p, mass=mass[i]),
+                       record_step=0.1, jit=False)  # fmt: skip
+        assert_equal_runs(batch.run(i), one)
+
+
+@settings(deadline=None, max_examples=10)
+@given(
+    law=st.sampled_from(sorted(LAWS)),
+    scenario=st.sampled_from(sorted(SCENARIOS)),
+    masses=st.lists(st.floats(0.4, 1.0), min_size=1, max_size=5),
+    z0=st.floats(-2.0, 2.0),
+    jit=st.booleans(),
+    saturate=st.booleans(),
+)
+def test_batch_equals_single_runs_on_both_paths(law, scenario, masses, z0, jit, saturate):
+    p = QuadParams.preset("os4")
+    reference, _ = SCENARIOS[scenario]
+    options = {"record_step": 0.05, "saturate": saturate, "jit": jit, "x0": [z0, 0.0]}
+    mass = np.array(masses)
+    batch = simulate(LAWS[law](p), reference, 1.5, plant=HoverPlant(p, mass=mass),
+                     batch_size=mass.size, **options)  # fmt: skip
+    for i, m in enumerate(masses):
+        single = simulate(LAWS[law](p), reference, 1.5, plant=HoverPlant(p, mass=m), **options)
+        assert single.engine == batch.engine == ("compiled" if jit else "python")
+        # sgn switching is discontinuous, yet the operations are the same: exact equality.
+        assert_equal_runs(batch.run(i), single, tol=1e-12)
+
+
+def test_the_law_state_after_a_run_is_the_python_engine_s():
+    p = QuadParams.preset("os4")
+    fast, slow = PID(p, derivative_filter=0.01), PID(p, derivative_filter=0.01)
+    simulate(fast, Step(final=-1.0), 1.0, jit=True)
+    simulate(slow, Step(final=-1.0), 1.0, jit=False)
+    assert fast.signals() == pytest.approx(slow.signals(), rel=1e-12)
+    assert fast._filtered_derivative == pytest.approx(slow._filtered_derivative, rel=1e-12)
+    smc_fast, smc_slow = SMC(p), SMC(p)
+    simulate(smc_fast, Step(final=-1.0), 1.0, jit=True)
+    simulate(smc_slow, Step(final=-1.0), 1.0, jit=False)
+    assert smc_fast.signals()["s"] == smc_slow.signals()["s"]
+
+
+class ShiftedPID(PID):
+    """A subclass may change the law: the kernels must not assume they know it."""
+
+    def altitude_thrust(self, t, z, z_dot, phi, theta, z_d, z_d_dot, z_d_ddot):
+        return super().altitude_thrust(t, z, z_dot, phi, theta, z_d, z_d_dot, z_d_ddot) + 0.1
+
+
+def test_what_the_kernels_do_not_cover_runs_on_the_python_engine():
+    p = QuadParams.preset("os4")
+    assert simulate(ShiftedPID(p), Step(final=-1.0), 0.5).engine == "python"
+    full = simulate(SMC(p), Step(final=-1.0), 0.5, plant=FullPlant(p), x0=np.zeros(12))
+    assert full.engine == "python"
+    assert simulate(PID(p), Step(final=-1.0), 0.5).engine == "compiled"
+
+
+def test_environment_switch(monkeypatch):
+    p = QuadParams.preset("os4")
+    monkeypatch.setenv("QUADANALYSIS_JIT", "0")
+    assert simulate(PID(p), Step(final=-1.0), 0.1).engine == "python"
+    assert simulate(PID(p), Step(final=-1.0), 0.1, jit=True).engine == "compiled"
+    monkeypatch.setenv("QUADANALYSIS_JIT", "1")
+    assert simulate(PID(p), Step(final=-1.0), 0.1).engine == "compiled"
+    assert simulate(PID(p), Step(final=-1.0), 0.1, jit=False).engine == "python"
+    monkeypatch.setenv("QUADANALYSIS_JIT", "maybe")
+    with pytest.raises(ValueError, match="QUADANALYSIS_JIT='maybe'"):
+        simulate(PID(p), Step(final=-1.0), 0.1)
+    with pytest.raises(SimulationError, match="jit='yes'"):
+        simulate(PID(p), Step(final=-1.0), 0.1, jit="yes")
+
+
+def test_batch_progress_is_reported_the_same_on_both_paths():
+    p = QuadParams.preset("os4")
+    seen = {True: [], False: []}
+    for jit in (True, False):
+        simulate(PID(p), Step(final=-1.0), 1.0, batch_size=2, jit=jit, progress=seen[jit].append)
+    assert seen[True] == seen[False] and seen[True][-1] == 1.0
+
+
+def test_compile_time_is_reported():
+    compiled.warm_up()
+    assert compiled.compile_seconds() is not None and compiled.compile_seconds() >= 0.0
