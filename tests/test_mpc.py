@@ -23,10 +23,14 @@ from quadanalysis.controllers.base import ControllerConfigError
 from quadanalysis.controllers.mpc import (
     MPC,
     STATUS_SOLVED,
+    STATUS_SOLVED_INACCURATE,
+    _SolverHandle,
     dt_for_condition_number,
     mpc_matrices,
     paper_condition_number,
 )
+from quadanalysis.references import Step
+from quadanalysis.simulate import simulate
 from quadanalysis.table1 import load_table1
 
 P = QuadParams()
@@ -312,7 +316,9 @@ def test_fallback_is_the_clipped_closed_form_and_is_counted():
             assert u == pytest.approx(u_ref, abs=1e-12)
         assert 0.0 <= u <= P.U1_max
         xm = ad @ xm + bd * (u - HOVER)
-    assert failures > 50
+    # OSQP runs (and fails, after one iteration) only on the samples where a thrust bound
+    # binds: the first part of the 20 m climb; the others are the exact unconstrained optimum.
+    assert failures > 20
     assert ctrl.solver_failures == failures
 
 
@@ -587,3 +593,109 @@ def test_preview_time_base_tracks_a_ramp_without_steady_error():
     dt = MPC(P).sample_time
     assert steady_error(dt) == pytest.approx(-dt, abs=1e-9)
     assert steady_error(-dt) == pytest.approx(dt, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------- exact QP
+def enumerated_qp_move(F, Phi, r_w, x, u_prev, r, *, thrust=True, du_max=None):
+    """First move of the constrained QP by enumerating active sets (Nc small).
+
+    Cost ||R_s - F x - Φ ΔU||² + r_w ||ΔU||² with R_s = r; constraints 0 <= U1_prev +
+    cumsum(ΔU) <= U1_max and/or |ΔU| <= du_max. Every choice of at most Nc active rows (each
+    at its lower or upper bound) is solved as an equality-constrained least-squares problem
+    with scipy's lstsq on the KKT system; the feasible candidate of lowest cost is the
+    optimum (the problem is strictly convex). Independent of OSQP and of the module's solver.
+    """
+    import itertools
+
+    Np, Nc = Phi.shape
+    H = Phi.T @ Phi + r_w * np.eye(Nc)
+    g = Phi.T @ (np.full(Np, r) - F @ x)
+    rows, lo, hi = [], [], []
+    if thrust:
+        rows.append(np.tril(np.ones((Nc, Nc))))
+        lo.append(np.full(Nc, -u_prev))
+        hi.append(np.full(Nc, P.U1_max - u_prev))
+    if du_max is not None:
+        rows.append(np.eye(Nc))
+        lo.append(np.full(Nc, -du_max))
+        hi.append(np.full(Nc, du_max))
+    A, lo, hi = np.vstack(rows), np.concatenate(lo), np.concatenate(hi)
+
+    def cost(du):
+        return du @ H @ du - 2.0 * g @ du
+
+    best, best_cost = None, math.inf
+    for k in range(Nc + 1):
+        for subset in itertools.combinations(range(A.shape[0]), k):
+            for sides in itertools.product((0, 1), repeat=k):
+                a = A[list(subset)]
+                b = np.array([(hi if s else lo)[i] for i, s in zip(subset, sides, strict=True)])
+                kkt = np.block([[H, a.T], [a, np.zeros((k, k))]])
+                sol = np.linalg.lstsq(kkt, np.concatenate([g, b]), rcond=None)[0]
+                du = sol[:Nc]
+                if np.all(A @ du >= lo - 1e-9) and np.all(A @ du <= hi + 1e-9):
+                    c = cost(du)
+                    if c < best_cost:
+                        best, best_cost = du, c
+    return best[0]
+
+
+@pytest.mark.parametrize("r_w", [0.3, 1e-4])
+@pytest.mark.parametrize(("z_d", "active"), [(-20.0, True), (-0.02, False)])
+def test_moves_equal_an_exact_solve_of_the_qp(r_w, z_d, active):
+    # At r_w = 1e-4 (κ(H) ≈ 6e7) OSQP alone stops about 0.03 N from the optimum; the moves
+    # must be the optimum to 1e-6 N whether a constraint binds or not.
+    ctrl = MPC(P, r_w=r_w)
+    xs, us, status = closed_loop(ctrl, z_d, 40)
+    assert all(s == STATUS_SOLVED for s in status)
+    assert ctrl.solver_failures == 0 and ctrl.solver_inaccurate == 0
+    F, Phi = prediction_by_simulation(0.05, ctrl.Np, ctrl.Nc)
+    u_prev = np.concatenate([[HOVER], us[:-1]])
+    binding = 0
+    for k in range(0, 40, 2 if active else 8):
+        ref = enumerated_qp_move(F, Phi, r_w, xs[k], u_prev[k], z_d)
+        assert us[k] - u_prev[k] == pytest.approx(ref, abs=1e-6)
+        binding += abs(us[k] - P.U1_max) < 1e-9 or us[k] < 1e-9
+    assert (binding >= 5) if active else (binding == 0)
+
+
+def test_move_bounds_and_thrust_bounds_together_are_exact():
+    ctrl = MPC(P, du_max=0.5)
+    xs, us, _ = closed_loop(ctrl, -20.0, 30)
+    F, Phi = prediction_by_simulation(0.05, ctrl.Np, ctrl.Nc)
+    u_prev = np.concatenate([[HOVER], us[:-1]])
+    for k in range(0, 30, 3):
+        ref = enumerated_qp_move(F, Phi, ctrl.r_w, xs[k], u_prev[k], -20.0, du_max=0.5)
+        assert us[k] - u_prev[k] == pytest.approx(ref, abs=1e-6)
+    assert np.abs(np.diff(np.concatenate([[HOVER], us]))).max() == pytest.approx(0.5)
+
+
+def test_osqp_is_called_only_when_a_constraint_would_bind(monkeypatch):
+    calls = []
+    original = _SolverHandle.solve
+
+    def counting(self, *args):
+        calls.append(1)
+        return original(self, *args)
+
+    monkeypatch.setattr(_SolverHandle, "solve", counting)
+    closed_loop(MPC(P), -1.0, 100)  # the paper's step: no bound is ever near
+    assert calls == []
+    closed_loop(MPC(P), -20.0, 100)  # bound active for the first samples
+    assert 0 < len(calls) < 20  # the active set is reused while it stays the same
+
+
+def test_an_inaccurate_osqp_answer_is_counted_not_hidden(monkeypatch):
+    # A solver that returns a move off the optimum with "solved" must be caught by the KKT
+    # check: counted in solver_inaccurate and reported as "solved inaccurate".
+    def sloppy(self, q, lo, hi):
+        return STATUS_SOLVED, np.full(q.size, 0.1), np.zeros(lo.size)
+
+    monkeypatch.setattr(_SolverHandle, "solve", sloppy)
+    ctrl = MPC(P)
+    _, _, status = closed_loop(ctrl, -20.0, 5)
+    assert ctrl.solver_inaccurate == 5 and ctrl.solver_failures == 0
+    assert status == [STATUS_SOLVED_INACCURATE] * 5
+    summary = simulate(MPC(P), Step(final=-20.0), 0.2).summary()
+    # 0.2 s at 50 ms: the samples at 0, 50, 100 and 150 ms, all with the bound active.
+    assert summary["solver_inaccurate"] == 4 and summary["solver_failures"] == 0

@@ -586,6 +586,14 @@ class MPC(AltitudeController):
         if not np.all(self._l0 <= self._u0):  # pragma: no cover - guaranteed by construction
             raise ArithmeticError("MPC constraint bounds have l > u")
         self._P = 2.0 * d.hessian
+        names = ["z_d", "dz", "dzd", "z"]
+        self._q_of = _compile(
+            "def q_of(z_d, dz, dzd, z):\n    return ("
+            + "".join(f"{_dot(row, names)}, " for row in self._Gq.tolist())
+            + ")",
+            "q_of",
+        )
+        self._qp = _ExactQP(self._P, self._A_con, self._l0, self._u0, self._shift, self._u1_max)
 
     def _new_solver(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
         import osqp
@@ -634,6 +642,7 @@ class MPC(AltitudeController):
             self.solver_failures = np.zeros(batch_size, dtype=int)
             self.solver_inaccurate = np.zeros(batch_size, dtype=int)
         self._solvers: list[Any] = []
+        self._active: list[tuple | None] = [None] * (1 if batch_size is None else batch_size)
         if self.solver == "osqp":
             q0 = np.zeros(self.design.Nc)
             lo = self._l0 - hover * self._shift
@@ -716,21 +725,26 @@ class MPC(AltitudeController):
                 ok = math.isfinite(u_prev)
             if ok and math.isfinite(du_free):
                 if rs is None:
-                    q = self._Gq @ np.array((z_d, dz, dzd, z))
+                    q = self._q_of(z_d, dz, dzd, z)
                 else:
-                    q = self._phi_t2 @ (rs * self.design.Rs_bar) + self._Gx @ np.array((dz, dzd, z))
-                handle = self._solvers[0]
-                status, x0 = handle.solve(
-                    q, self._l0 - u_prev * self._shift, self._u0 - u_prev * self._shift
-                )
+                    q = tuple(
+                        (
+                            self._phi_t2 @ (rs * self.design.Rs_bar)
+                            + self._Gx @ np.array((dz, dzd, z))
+                        ).tolist()
+                    )
+                if self._qp.free_feasible(*q, du_free, u_prev):
+                    self._active[0] = None
+                    status = STATUS_SOLVED
+                else:
+                    status, move = self._constrained_step(0, q, u_prev)
+                    if move is not None:
+                        du = move
             else:
-                status, x0 = STATUS_UNSOLVED, du_free
-            if status == STATUS_SOLVED:
-                du = x0
-            elif status == STATUS_SOLVED_INACCURATE:
-                du = x0
+                status = STATUS_UNSOLVED
+            if status == STATUS_SOLVED_INACCURATE:
                 self.solver_inaccurate += 1
-            else:
+            elif status != STATUS_SOLVED:
                 self.solver_failures += 1
             self._status = status
         else:
@@ -750,6 +764,32 @@ class MPC(AltitudeController):
         self._du = u1 - u_prev
         self._u_prev = u1
         return u1
+
+    def _constrained_step(self, i: int, q: tuple, u_prev: float) -> tuple[int, float | None]:
+        """(status, first move) of run ``i`` when the unconstrained optimum is infeasible.
+
+        The move is exact (KKT-checked) with status solved, OSQP's own with status solved
+        inaccurate when no active set passes the check, or None on a solver failure (the
+        caller then applies the clipped closed form).
+        """
+        qp = self._qp
+        previous = self._active[i]
+        if previous is not None:
+            x = qp.on_set(previous, q, u_prev)
+            if x is not None:
+                return STATUS_SOLVED, x[0]
+        status, xo, yo = self._solvers[i].solve(
+            np.array(q), self._l0 - u_prev * self._shift, self._u0 - u_prev * self._shift
+        )
+        if status not in (STATUS_SOLVED, STATUS_SOLVED_INACCURATE):
+            self._active[i] = None
+            return status, None
+        found = qp.from_osqp(xo, yo, q, u_prev)
+        if found is not None:
+            self._active[i] = found[1]
+            return STATUS_SOLVED, found[0][0]
+        self._active[i] = None
+        return STATUS_SOLVED_INACCURATE, float(xo[0])
 
     def _batch_step(self, t: float, z: np.ndarray, z_dot: np.ndarray, z_d: np.ndarray):
         z = np.asarray(z, dtype=float)
@@ -789,21 +829,30 @@ class MPC(AltitudeController):
             else:
                 in_bounds = np.isfinite(u_prev)
             ok = np.isfinite(du_free) & in_bounds
-            for i in np.flatnonzero(ok).tolist():
-                up = float(u_prev[i])
+            qp = self._qp
+            # The single-run arithmetic, elementwise over the runs (so a batch reproduces N
+            # single runs bit for bit): q, the unconstrained optimum, its feasibility.
+            with np.errstate(invalid="ignore"):
                 if rs is None:
-                    q = self._Gq @ np.array(
-                        (float(z_d[i]), float(dz[i]), float(dzd[i]), float(z[i]))
-                    )
+                    q = self._q_of(z_d, dz, dzd, z)
                 else:
-                    q = self._phi_t2 @ rs[i] + self._Gx @ np.array(
-                        (float(dz[i]), float(dzd[i]), float(z[i]))
-                    )
-                status[i], x0 = self._solvers[i].solve(
-                    q, self._l0 - up * self._shift, self._u0 - up * self._shift
+                    q_rows = np.array(
+                        [
+                            (self._phi_t2 @ rs[i] + self._Gx @ np.array((dz[i], dzd[i], z[i])))
+                            for i in range(n)
+                        ]
+                    ).reshape(n, d.Nc)
+                    q = [q_rows[:, j] for j in range(d.Nc)]
+                feasible = ok & qp.free_mask(*q, du_free, u_prev)
+            status[feasible] = STATUS_SOLVED
+            for i in np.flatnonzero(feasible).tolist():
+                self._active[i] = None
+            for i in np.flatnonzero(ok & ~feasible).tolist():
+                status[i], move = self._constrained_step(
+                    i, tuple(float(v[i]) for v in q), float(u_prev[i])
                 )
-                if status[i] in (STATUS_SOLVED, STATUS_SOLVED_INACCURATE):
-                    du[i] = x0
+                if move is not None:
+                    du[i] = move
             self.solver_inaccurate += status == STATUS_SOLVED_INACCURATE
             self.solver_failures += (status != STATUS_SOLVED) & (status != STATUS_SOLVED_INACCURATE)
             self._status = status
@@ -853,6 +902,150 @@ class MPC(AltitudeController):
         }
 
 
+class _ExactQP:
+    """The condensed MPC QP of one design, solved exactly; OSQP only finds the active set.
+
+    ``min ½ ΔÛᵀ P ΔÛ + qᵀ ΔÛ  s.t.  l0 - U1_prev·shift <= A ΔÛ <= u0 - U1_prev·shift``,
+    strictly convex (P = 2H). Three steps, cheapest first:
+
+    1. The unconstrained optimum ΔÛ* = -P⁻¹q (its first entry from the design's gains K_y,
+       K_mpc, so that an unconstrained sample gives the closed form exactly). If it satisfies
+       every constraint it *is* the QP's unique optimum (KKT with all multipliers zero): no
+       solver call.
+    2. The active set of the run's previous sample (constraints bind in runs of samples): the
+       equality-constrained optimum on that set is the QP's optimum exactly when it is primal
+       feasible and its multipliers have the right signs (the KKT conditions, sufficient for
+       a convex QP).
+    3. Otherwise OSQP (warm-started); its duals (or failing them its primal activity) give
+       the active set, which step 2's check turns into the exact optimum. When no candidate
+       passes (OSQP stopped far from the optimum), OSQP's move is used and the solve is
+       counted as inaccurate.
+
+    The arithmetic of each step is generated once as straight-line Python with the matrices'
+    entries as literals (zeros left out): for Nc = 3, numpy's per-call overhead or loops over
+    tuples would cost several times the arithmetic. The same expressions evaluate on floats
+    (one run) and on (N,) arrays (a batch), so that a batch reproduces single runs exactly.
+    """
+
+    def __init__(self, P: np.ndarray, A: np.ndarray, l0, u0, shift, scale: float) -> None:
+        self.nc = P.shape[0]
+        self._p = np.array(P, dtype=float)
+        self._a = np.array(A, dtype=float)
+        self.rows = [[float(v) for v in row] for row in A]
+        self.l0 = [float(v) for v in l0]
+        self.u0 = [float(v) for v in u0]
+        self.shift = [float(v) for v in shift]
+        # Far below OSQP's own tolerance, far above rounding on the N scale.
+        self.primal_tol = 1e-9 * max(1.0, scale)
+        self._cache: dict[tuple, Any] = {}
+        neg_p_inv = (-np.linalg.inv(P)).tolist()
+        q = [f"q{j}" for j in range(self.nc)]
+        x = ["du0"] + [_dot(neg_p_inv[j], q) for j in range(1, self.nc)]
+        lines = [f"x{j} = {x[j]}" for j in range(self.nc)]
+        args = ", ".join([*q, "du0", "up"])
+        scalar = [f"def free_feasible({args}):", *("    " + ln for ln in lines)]
+        vector = [f"def free_mask({args}):", *("    " + ln for ln in lines), "    ok = True"]
+        for check in self._row_checks([f"x{j}" for j in range(self.nc)]):
+            scalar.append(f"    if not ({check}):\n        return False")
+            vector.append(f"    ok = ok & ({check})")
+        scalar.append("    return True")
+        vector.append("    return ok")
+        self.free_feasible = _compile("\n".join(scalar), "free_feasible")
+        self.free_mask = _compile("\n".join(vector), "free_mask")
+
+    def _row_checks(self, x: list[str]) -> list[str]:
+        tol = self.primal_tol
+        checks = []
+        for row, lo, hi, sh in zip(self.rows, self.l0, self.u0, self.shift, strict=True):
+            value = _dot(row, x)
+            if sh != 0.0:
+                value = f"{value} + up * {sh!r}"
+            v = f"({value})"
+            checks.append(f"({lo - tol!r} <= {v}) & ({v} <= {hi + tol!r})")
+        return checks
+
+    def on_set(self, active: tuple, q: tuple, u_prev: float) -> tuple | None:
+        """The QP's optimum if ``active`` ((row, +1 upper / -1 lower), ...) is its active set
+        (checked by KKT), else None."""
+        solve = self._cache.get(active)
+        if solve is None:
+            solve = self._cache[active] = self._generate(active)
+        if solve is False:
+            return None
+        return solve(*q, u_prev)
+
+    def _generate(self, active: tuple) -> Any:
+        nc, k = self.nc, len(active)
+        rows = self._a[[i for i, _ in active]]
+        kkt = np.zeros((nc + k, nc + k))
+        kkt[:nc, :nc] = self._p
+        kkt[:nc, nc:] = rows.T
+        kkt[nc:, :nc] = rows
+        if not np.linalg.cond(kkt) < 1e14:  # dependent rows: not a valid active set
+            return False
+        inverse = np.linalg.inv(kkt)
+        q = [f"q{j}" for j in range(nc)]
+        b = [f"b{m}" for m in range(k)]
+        lines = [f"def on_set({', '.join(q)}, up):"]
+        for m, (i, side) in enumerate(active):
+            bound = self.u0[i] if side > 0 else self.l0[i]
+            sh = self.shift[i]
+            lines.append(f"    b{m} = {bound!r}" + (f" - up * {sh!r}" if sh != 0.0 else ""))
+        # [x; λ] = K⁻¹ [-q; b]
+        for j in range(nc):
+            coef = [-v for v in inverse[j, :nc]] + list(inverse[j, nc:])
+            lines.append(f"    x{j} = {_dot(coef, q + b)}")
+        lines.append(f"    s = 1e-9 * (1.0 + max({', '.join(f'abs({n})' for n in q)}))")
+        for m, (_, side) in enumerate(active):
+            coef = [-v for v in inverse[nc + m, :nc]] + list(inverse[nc + m, nc:])
+            lam = _dot(coef, q + b)
+            wrong = f"({lam}) < -s" if side > 0 else f"({lam}) > s"
+            lines.append(f"    if {wrong}:\n        return None")
+        for check in self._row_checks([f"x{j}" for j in range(nc)]):
+            lines.append(f"    if not ({check}):\n        return None")
+        lines.append(f"    return ({', '.join(f'x{j}' for j in range(nc))},)")
+        return _compile("\n".join(lines), "on_set")
+
+    def from_osqp(self, x: np.ndarray, y: np.ndarray, q: tuple, u_prev: float):
+        """(exact optimum, its active set) from OSQP's primal-dual point, or None."""
+        ys = y.tolist()
+        ymax = max((abs(v) for v in ys), default=0.0)
+        tol = 1e-6 * max(ymax, 1e-12)
+        by_dual = tuple((i, 1 if v > 0 else -1) for i, v in enumerate(ys) if abs(v) > tol)
+        if by_dual:
+            found = self.on_set(by_dual, q, u_prev)
+            if found is not None:
+                return found, by_dual
+        xs = x.tolist()
+        by_primal = []
+        for i, (row, lo, hi, sh) in enumerate(
+            zip(self.rows, self.l0, self.u0, self.shift, strict=True)
+        ):
+            value = sum(a * b for a, b in zip(row, xs, strict=True)) + u_prev * sh
+            if abs(value - hi) <= 1e-6 * max(1.0, abs(hi)):
+                by_primal.append((i, 1))
+            elif abs(value - lo) <= 1e-6 * max(1.0, abs(lo)):
+                by_primal.append((i, -1))
+        primal = tuple(by_primal)
+        if primal and primal != by_dual:
+            found = self.on_set(primal, q, u_prev)
+            if found is not None:
+                return found, primal
+        return None
+
+
+def _dot(coefficients: Any, names: list[str]) -> str:
+    """Source of Σ c·name with the coefficients as exact literals, zeros left out."""
+    terms = [f"({float(c)!r}) * {n}" for c, n in zip(coefficients, names, strict=True) if c != 0.0]
+    return " + ".join(terms) if terms else "0.0"
+
+
+def _compile(source: str, name: str) -> Any:
+    namespace: dict[str, Any] = {}
+    exec(compile(source, f"<mpc {name}>", "exec"), namespace)  # noqa: S102 - generated above
+    return namespace[name]
+
+
 class _SolverHandle:
     """One OSQP instance with a lean update/solve path.
 
@@ -875,8 +1068,10 @@ class _SolverHandle:
         self._fast = usable if fast is None else (fast and usable)
         self._raw = raw
 
-    def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float]:
-        """Update q, l, u and solve warm-started; return (status_val, first move).
+    def solve(
+        self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[int, np.ndarray, np.ndarray]:
+        """Update q, l, u and solve warm-started; return (status_val, moves x, duals y).
 
         The caller guarantees l <= u (OSQP would otherwise keep the old bounds and report
         solved): the bounds are l0 - U1_prev·shift and u0 - U1_prev·shift with u0 - l0 >= 0
@@ -890,11 +1085,12 @@ class _SolverHandle:
             else:
                 raw.update_data_vec(q=q, l=None, u=None)
             raw.solve()
-            status = int(raw.info.status_val)
-            return status, float(raw.solution.x[0])
+            solution = raw.solution
+            # Copies: the solver reuses its solution buffers on the next solve.
+            return int(raw.info.status_val), np.array(solution.x), np.array(solution.y)
         if lo.size:
             self.osqp.update(q=q, l=lo, u=hi)
         else:
             self.osqp.update(q=q)
         res = self.osqp.solve(raise_error=False)
-        return int(res.info.status_val), float(res.x[0])
+        return int(res.info.status_val), np.array(res.x), np.array(res.y)
