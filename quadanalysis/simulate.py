@@ -576,7 +576,7 @@ def simulate(
         raise SimulationError(f"jit={jit!r} is invalid: must be None, True or False")
 
     n_ctrl = n_steps // ctrl_ratio + 1
-    t_ctrl = np.arange(n_ctrl) * controller.sample_time
+    t_ctrl = _times(n_ctrl, controller.sample_time)
     ref_ctrl = _reference_table(reference, t_ctrl)
     if hasattr(controller, "set_preview"):
         controller.set_preview(reference)
@@ -588,7 +588,7 @@ def simulate(
         # memory a long run touches, which costs as much as the run itself, is halved).
         t_rec, ref_rec = t_ctrl, ref_ctrl
     else:
-        t_rec = np.arange(n_rec) * record_step
+        t_rec = _times(n_rec, record_step)
         ref_rec = _reference_table(reference, t_rec)
     z_ref, z_ref_dot, z_ref_ddot = ref_ctrl[:, 0], ref_ctrl[:, 1], ref_ctrl[:, 2]
     metric_setup = None
@@ -620,10 +620,31 @@ def simulate(
         metric_setup=metric_setup,
     )
     recorded = None
-    spec = compiled.law_spec(controller, plant) if compiled.enabled(jit) else None
-    if spec is not None:
+    spec = compiled.law_spec(controller, plant)
+    if spec is not None and compiled.enabled(jit):
         recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
     engine_name = "compiled" if recorded is not None else "python"
+    if (
+        recorded is None
+        and spec is not None
+        and _FLOAT_LOOP
+        and batch_size is None
+        and metric_setup is None
+        and np.ndim(plant.mass) == 0
+    ):
+        recorded = _run_hover_floats(
+            spec=spec,
+            controller=controller,
+            plant=plant,
+            x0=x0,
+            n_steps=n_steps,
+            plant_step=plant_step,
+            ctrl_ratio=ctrl_ratio,
+            rec_ratio=rec_ratio,
+            references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()),
+            limits=limits,
+            bound=float(divergence_bound),
+        )
     if recorded is None:
         engine = _run_single if batch_size is None else _run_batch
         recorded = engine(
@@ -663,11 +684,31 @@ def simulate(
     )
 
 
+_REFERENCE_CHUNK = 4096
+#: Single runs the kernels cover take the specialised float loop when nothing is compiled
+#: (tests switch it off to compare it with the generic loop).
+_FLOAT_LOOP = True
+
+
+def _times(n: int, step: float) -> np.ndarray:
+    """k·step for k = 0..n-1, s (the values of ``np.arange(n) * step``, one array)."""
+    t = np.arange(n, dtype=float)
+    t *= step
+    return t
+
+
 def _reference_table(reference: Any, t: np.ndarray) -> np.ndarray:
-    """(z_d, ż_d, z̈_d) at the times ``t`` as the columns of a (K, 3) array."""
+    """(z_d, ż_d, z̈_d) at the times ``t`` as the columns of a (K, 3) array.
+
+    Evaluated in chunks: the reference's temporaries then stay small enough to be reused
+    from the allocator's free lists, where whole-length ones would be fresh pages each run
+    (on a 20 s run at 1 ms their page faults cost as much as the compiled run itself).
+    """
     table = np.empty((t.size, 3))
-    for column, values in enumerate(reference(t)):
-        table[:, column] = values
+    for start in range(0, t.size, _REFERENCE_CHUNK):
+        rows = table[start : start + _REFERENCE_CHUNK]
+        for column, values in enumerate(reference(t[start : start + _REFERENCE_CHUNK])):
+            rows[:, column] = values
     return table
 
 
@@ -699,6 +740,191 @@ def _record_rows(record_runs: Any, batch_size: int | None) -> np.ndarray | None:
 def _check_positive(name: str, value: Any) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise SimulationError(f"{name}={value!r} is invalid: must be a finite number > 0")
+
+
+def _run_hover_floats(
+    *,
+    spec: tuple[int, np.ndarray, int, str | None],
+    controller,
+    plant,
+    x0,
+    n_steps,
+    plant_step,
+    ctrl_ratio,
+    rec_ratio,
+    references,
+    limits,
+    bound,
+) -> dict[str, Any]:
+    """One run of a law the kernels cover (:func:`quadanalysis.compiled.law_spec`) on the
+    hover plant, in plain Python floats with the law and the plant step written out.
+
+    The pure-Python counterpart of the compiled kernel, used without numba: the same
+    operations as :func:`_run_single` (so the same numbers) at a quarter of its cost, since
+    no method is called and no tuple or dict is built per step.
+    """
+    code, par, _, signal_name = spec
+    kp, ki, kd, dt, hover, filtered, tf, aw, aw_low, aw_high, tt = par.tolist()
+    z_refs, z_ref_dots, z_ref_ddots = references
+    isfinite, tanh = math.isfinite, math.tanh
+    z, z_dot = (float(v) for v in x0)
+    m, g = float(plant.mass), float(plant.g)
+    h = plant_step
+    half_h2 = 0.5 * h * h
+    low, high = limits if limits is not None else (-math.inf, math.inf)
+    limited = limits is not None
+    limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
+    ctrl_dt = plant_step * ctrl_ratio
+    # PID state: the integral, the filtered ė (None until primed); SMC: s.
+    integral = 0.0
+    filtered_rate = None
+    signal = 0.0
+    zs: list[float] = []
+    z_dots: list[float] = []
+    u1s: list[float] = []
+    commanded: list[float] = []
+    signals: list[float] = []
+    u1 = u1_cmd = 0.0
+    peak = -math.inf
+    variation = 0.0
+    at_limit = 0.0
+    diverged = False
+    divergence_time = math.nan
+    record_z, record_z_dot = zs.append, z_dots.append
+    record_u1, record_cmd, record_signal = u1s.append, commanded.append, signals.append
+    is_pid, is_smc = code == 1, code == 2
+    plain_pid = is_pid and not filtered and aw == 0.0
+    ki_dt = ki * dt  # (Ki·dt)·e, the order of PID.altitude_thrust
+    # Phases within the controller and record periods as counters (cheaper than k % n).
+    phase_c = phase_r = 0
+    j = 0
+    # Steps 0..n_steps-1 here; the final state (k = n_steps, never a controller sample) in
+    # the loop's else clause, so that the loop itself tests nothing about the end.
+    for k in range(n_steps):
+        if phase_c == 0:
+            z_d = z_refs[j]
+            if not (abs(z - z_d) <= bound and isfinite(z + z_dot)):
+                diverged, divergence_time = True, k * h
+                break
+            if plain_pid:  # the paper's PID: no filter, no anti-windup
+                error = z - z_d
+                integral = integral + ki_dt * error
+                u1_cmd = hover + kp * error + kd * (z_dot - z_ref_dots[j]) + integral
+                signal = integral
+            elif is_pid:  # PID, as PID.altitude_thrust
+                error = z - z_d
+                error_rate = z_dot - z_ref_dots[j]
+                if filtered:
+                    if filtered_rate is None:
+                        filtered_rate = error_rate
+                    filtered_rate = filtered_rate + dt / (tf + dt) * (error_rate - filtered_rate)
+                    error_rate = filtered_rate
+                new_integral = integral + ki * dt * error
+                u1_cmd = hover + kp * error + kd * error_rate + new_integral
+                if aw == 1.0:
+                    if (u1_cmd > aw_high and error > 0) or (u1_cmd < aw_low and error < 0):
+                        new_integral = integral
+                    u1_cmd = hover + kp * error + kd * error_rate + new_integral
+                elif aw == 2.0:
+                    saturated = min(max(u1_cmd, aw_low), aw_high)
+                    new_integral = new_integral + dt * (saturated - u1_cmd) / tt
+                integral = signal = new_integral
+            elif is_smc:  # SMC, as SMC.altitude_thrust on the level hover plant
+                # Its parameter slots (law_spec): Ka, Kb, c, switching (0 sgn, 1 sat,
+                # 2 tanh), boundary layer, m, g.
+                ka, kb, c, phi, mass_nominal, g_nominal = kp, ki, kd, hover, filtered, tf
+                error = z - z_d
+                error_rate = z_dot - z_ref_dots[j]
+                s = error_rate + c * error
+                if dt == 0.0:
+                    sw = (s > 0.0) * 1.0 - (s < 0.0) * 1.0
+                elif dt == 1.0:
+                    sw = min(max(s / phi, -1.0), 1.0)
+                else:
+                    sw = tanh(s / phi)
+                u1_cmd = (mass_nominal / 1.0) * (
+                    kb * s + ka * sw + c * error_rate + g_nominal - z_ref_ddots[j]
+                )
+                signal = s
+            else:
+                u1_cmd = kp
+            if k > 0:
+                previous = u1
+                if limited:
+                    u1 = low if u1_cmd < low else (high if u1_cmd > high else u1_cmd)
+                    if u1 - low <= limit_tolerance or high - u1 <= limit_tolerance:
+                        at_limit += ctrl_dt
+                else:
+                    u1 = u1_cmd
+                variation += abs(u1 - previous)
+            else:
+                u1 = low if u1_cmd < low else (high if u1_cmd > high else u1_cmd)
+                if limited and (u1 - low <= limit_tolerance or high - u1 <= limit_tolerance):
+                    at_limit += ctrl_dt
+            if u1 > peak:
+                peak = u1
+        elif phase_r == 0:
+            if not (abs(z - z_refs[j]) <= bound and isfinite(z + z_dot)):
+                diverged, divergence_time = True, k * h
+                break
+        if phase_r == 0:
+            record_z(z)
+            record_z_dot(z_dot)
+            record_cmd(u1_cmd)
+            record_signal(signal)
+            if limited:  # else the applied U1 is the commanded one
+                record_u1(u1)
+        acceleration = g - u1 / m
+        z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration
+        phase_c += 1
+        if phase_c == ctrl_ratio:
+            phase_c = 0
+            j += 1
+        phase_r += 1
+        if phase_r == rec_ratio:
+            phase_r = 0
+    else:
+        if not (abs(z - z_refs[j]) <= bound and isfinite(z + z_dot)):
+            diverged, divergence_time = True, n_steps * h
+        elif phase_r == 0:
+            record_z(z)
+            record_z_dot(z_dot)
+            record_cmd(u1_cmd)
+            record_signal(signal)
+            if limited:
+                record_u1(u1)
+    n_rec = n_steps // rec_ratio + 1
+    kept = len(zs)
+    state = np.full((n_rec, 2), math.nan)
+    state[:kept, 0] = zs
+    state[:kept, 1] = z_dots
+    inputs = np.full((n_rec, 4), math.nan)
+    u1_commanded = np.full(n_rec, math.nan)
+    u1_commanded[:kept] = commanded
+    inputs[:kept, 0] = u1s if limited else u1_commanded[:kept]
+    inputs[:kept, 1:] = 0.0
+    recorded_signals: dict[str, np.ndarray] = {}
+    if signal_name is not None and kept:
+        values = np.full(n_rec, math.nan)
+        values[:kept] = signals
+        recorded_signals[signal_name] = values
+    if code == 1:
+        controller._integral = integral
+        if filtered:
+            controller._filtered_derivative = filtered_rate
+    elif code == 2:
+        controller._s = signal
+    return {
+        "state": state,
+        "u": inputs,
+        "u1_commanded": u1_commanded,
+        "diverged": diverged,
+        "divergence_time": divergence_time,
+        "signals": recorded_signals,
+        "peak_thrust": peak,
+        "control_total_variation": variation,
+        "time_at_limit": at_limit,
+    }
 
 
 def _run_single(

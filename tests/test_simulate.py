@@ -579,3 +579,43 @@ def test_batch_progress_reports_monotone_fractions_to_one():
     assert all(b > a for a, b in zip(seen, seen[1:], strict=False))
     assert 15 <= len(seen) <= 25
     np.testing.assert_array_equal(plain.state, tracked.state)  # reporting changes nothing
+
+
+# ---------------------------------------------------------------------------------------------
+# The specialised float loop (single runs of the laws the kernels cover, without numba)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: PID(P),
+        lambda: PID(P, derivative_filter=0.01, anti_windup="clamping"),
+        lambda: PID(P, anti_windup="back-calculation", dt=5e-3),
+        lambda: SMC(P),
+        lambda: SMC(P, switching="sat"),
+        lambda: SMC(P, switching="tanh"),
+        lambda: OpenLoop(P, thrust=7.0),
+    ],
+)
+@pytest.mark.parametrize("saturate", [False, True])
+def test_float_loop_is_the_generic_loop_exactly(make, saturate, monkeypatch):
+    import quadanalysis.simulate as engine
+
+    reference = Trapezoid(target=-5.0, rate=1.0, t_start=0.5, hold=1.0)
+    options = {"saturate": saturate, "jit": False, "record_step": 0.002}
+    fast = simulate(make(), reference, 6.0, **options)
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", False)
+    slow = simulate(make(), reference, 6.0, **options)
+    for name in ("state", "u", "u1_commanded"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+    assert fast.signals.keys() == slow.signals.keys()
+    for key in fast.signals:
+        np.testing.assert_array_equal(fast.signals[key], slow.signals[key])
+    for name in ("peak_thrust", "control_total_variation", "time_at_limit", "divergence_time"):
+        np.testing.assert_equal(getattr(fast, name), getattr(slow, name))
+    # A diverging run, caught between controller samples as well.
+    diverging = [simulate(OpenLoop(P, 1e6, sample_time=0.1), HOLD, 1.0, jit=False)]
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", True)
+    diverging.append(simulate(OpenLoop(P, 1e6, sample_time=0.1), HOLD, 1.0, jit=False))
+    np.testing.assert_array_equal(diverging[0].state, diverging[1].state)
+    assert diverging[0].divergence_time == diverging[1].divergence_time == pytest.approx(0.012)
