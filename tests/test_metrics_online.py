@@ -7,6 +7,7 @@ batches that keep no trace at all.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import numpy as np
@@ -21,8 +22,8 @@ from quadanalysis.references import Sinusoid, Step, Trapezoid
 from quadanalysis.simulate import HoverPlant, SimulationError, simulate
 
 P = QuadParams.preset("os4")
-ENGINES = [False, pytest.param(True, marks=pytest.mark.skipif(
-    __import__("importlib").util.find_spec("numba") is None, reason="numba not installed"))]  # fmt: skip
+NO_NUMBA = importlib.util.find_spec("numba") is None
+ENGINES = [False, pytest.param(True, marks=pytest.mark.skipif(NO_NUMBA, reason="no numba"))]
 
 
 def trace_metrics(result, band=0.02):
