@@ -42,6 +42,8 @@ def engine(request, monkeypatch):
         pytest.importorskip("numba")
     monkeypatch.setenv("QUADANALYSIS_JIT", "1" if request.param == "compiled" else "0")
     return request.param
+
+
 HOLD = Step(final=0.0)
 relaxed = settings(deadline=None, max_examples=8)
 
