@@ -7,12 +7,12 @@ batches that keep no trace at all.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 
 import numpy as np
 import pytest
 
+from quadanalysis import compiled
 from quadanalysis.compiled.online import ONLINE_METRIC_KEYS
 from quadanalysis.controllers.pid import PID
 from quadanalysis.controllers.smc import SMC
@@ -22,7 +22,7 @@ from quadanalysis.references import Sinusoid, Step, Trapezoid
 from quadanalysis.simulate import HoverPlant, SimulationError, simulate
 
 P = QuadParams.preset("os4")
-NO_NUMBA = importlib.util.find_spec("numba") is None
+NO_NUMBA = not compiled.available()
 ENGINES = [False, pytest.param(True, marks=pytest.mark.skipif(NO_NUMBA, reason="no numba"))]
 
 

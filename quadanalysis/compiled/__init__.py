@@ -41,7 +41,10 @@ _compile_seconds: float | None = None
 
 def available() -> bool:
     """Whether numba can be imported (without importing it)."""
-    return importlib.util.find_spec("numba") is not None
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):  # a module blocked in sys.modules has no spec
+        return False
 
 
 def enabled(jit: bool | None = None) -> bool:
