@@ -283,7 +283,7 @@ def run(quick: bool = False) -> Section:
             SECTION,
             "MPC step, OSQP, constraints active (Table 1, warm)",
             stats["osqp_active"],
-            ("<=", 25.0),
+            ("<=", 10.0),
             note=f"20 m climb, samples {active_span.start}-{active_span.stop - 1}, "
             "U1 bound active in every QP",
         ),
@@ -291,6 +291,7 @@ def run(quick: bool = False) -> Section:
             SECTION,
             "MPC step, OSQP, constraints inactive",
             stats["osqp_inactive"],
+            ("<=", 3.0),
             note=f"1 m step, samples {inactive_span.start}-{inactive_span.stop - 1}",
         ),
         Row(SECTION, "MPC step, closed form (unconstrained K_y, K_mpc)", stats["closed_form"]),
@@ -327,7 +328,7 @@ def run(quick: bool = False) -> Section:
                     SECTION,
                     f"speed-up vs cvxpy + {short[name]}",
                     ratio_stats(stats[key], stats["osqp_active"]),
-                    (">=", 20.0),
+                    (">=", 100.0),
                 )
             )
         else:
