@@ -11,8 +11,8 @@ per-repeat ratios):
 * **First call**: a fresh interpreter with an empty numba cache (compilation) and one with the
   cache filled (loading), each timing its first ``simulate``; and the whole-process
   ``quadanalysis simulate --controller pid --json`` with ``QUADANALYSIS_JIT`` on and off.
-* **Batch of 1e5 PID runs, metrics only** (mass ±30 %, ``record_runs=()``, ``metrics=True``)
-  in a child process that reports its wall time and peak RSS; wall time over N = 1e3..1e5 in
+* **Batch of 1e5 PID runs, metrics only** (mass ±30 %, ``record_runs=()``, ``metrics=True``
+  on a 10 ms grid, as the robustness campaigns record) in a child process that reports its wall time and peak RSS; wall time over N = 1e3..1e5 in
   another child, a line fitted (R²).
 * **MPC step**: see bench_mpc (targets ≤ 10 µs active, ≤ 3 µs inactive); here the exactness
   at r_w = 1e-4 (κ(H) ≈ 6e7) against the closed form (no constraint active); with active
@@ -237,7 +237,7 @@ for n in sizes:
     mass = p.m * np.random.default_rng(0).uniform(0.7, 1.3, n)
     t0 = time.perf_counter()
     r = simulate(PID(p), Step(final=-1.0), 20.0, plant=HoverPlant(p, mass=mass),
-                 batch_size=n, record_runs=(), metrics=True)
+                 batch_size=n, record_step=0.01, record_runs=(), metrics=True)
     out[n] = time.perf_counter() - t0
     assert np.isfinite(r.metrics["iae"]).all()
 out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -29,6 +29,7 @@ from quadanalysis.compiled import online
 from quadanalysis.controllers.base import AltitudeController
 from quadanalysis.model import HOVER_STATE_NAMES, STATE_NAMES, Z_DOT_INDEX, Z_INDEX, full_rhs
 from quadanalysis.params import QuadParams
+from quadanalysis.references import Reference
 
 __all__ = [
     "Plant",
@@ -576,8 +577,7 @@ def simulate(
         raise SimulationError(f"jit={jit!r} is invalid: must be None, True or False")
 
     n_ctrl = n_steps // ctrl_ratio + 1
-    t_ctrl = _times(n_ctrl, controller.sample_time)
-    ref_ctrl = _reference_table(reference, t_ctrl)
+    t_ctrl, ref_ctrl = _reference_grid(reference, n_ctrl, controller.sample_time)
     if hasattr(controller, "set_preview"):
         controller.set_preview(reference)
     controller.reset(batch_size)
@@ -588,22 +588,13 @@ def simulate(
         # memory a long run touches, which costs as much as the run itself, is halved).
         t_rec, ref_rec = t_ctrl, ref_ctrl
     else:
-        t_rec = _times(n_rec, record_step)
-        ref_rec = _reference_table(reference, t_rec)
+        t_rec, ref_rec = _reference_grid(reference, n_rec, record_step)
     z_ref, z_ref_dot, z_ref_ddot = ref_ctrl[:, 0], ref_ctrl[:, 1], ref_ctrl[:, 2]
     metric_setup = None
     if metrics:
-        if record_step == plant_step:
-            z_fine = np.ascontiguousarray(ref_rec[:, 0])
-        else:
-            z_fine = np.broadcast_to(
-                np.asarray(reference(np.arange(n_steps + 1) * plant_step)[0], dtype=float),
-                (n_steps + 1,),
-            ).copy()
-        q = online.parameters(
-            z_fine, n_steps, plant_step, plant_params.hover_thrust, limits, settling_band
-        )
-        metric_setup = (z_fine, q)
+        z_rec = np.ascontiguousarray(ref_rec[:, 0])
+        q = online.parameters(z_rec, record_step, plant_params.hover_thrust, limits, settling_band)
+        metric_setup = (z_rec, q)
     options = dict(
         controller=controller,
         plant=plant,
@@ -613,6 +604,7 @@ def simulate(
         plant_step=plant_step,
         ctrl_ratio=ctrl_ratio,
         rec_ratio=rec_ratio,
+        record_step=record_step,
         limits=limits,
         bound=float(divergence_bound),
         progress=progress,
@@ -657,8 +649,8 @@ def simulate(
             metric_rows,
             metric_setup[1],
             recorded["diverged"],
-            n_steps,
-            plant_step,
+            n_rec,
+            record_step,
             batch_size is None,
         )
     return SimulationResult(
@@ -695,6 +687,34 @@ def _times(n: int, step: float) -> np.ndarray:
     t = np.arange(n, dtype=float)
     t *= step
     return t
+
+
+_GRID_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_GRID_CACHE_ENTRIES = 8
+_GRID_CACHE_MAX_SAMPLES = 2_000_000
+
+
+def _reference_grid(reference: Any, n: int, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times k·step (k < n, s) and the reference table there, both read-only.
+
+    A :class:`~quadanalysis.references.Reference` is a frozen value, so the pair is kept for
+    the next run on the same grid (repeated runs of a scenario, campaigns): evaluating the
+    reference and touching fresh memory for it cost as much as a compiled 20 s run. Other
+    callables are evaluated every time.
+    """
+    key = (reference, n, float(step)) if isinstance(reference, Reference) else None
+    cached = _GRID_CACHE.get(key) if key is not None else None
+    if cached is not None:
+        return cached
+    t = _times(n, step)
+    table = _reference_table(reference, t)
+    t.setflags(write=False)
+    table.setflags(write=False)
+    if key is not None and n <= _GRID_CACHE_MAX_SAMPLES:
+        if len(_GRID_CACHE) >= _GRID_CACHE_ENTRIES:
+            _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
+        _GRID_CACHE[key] = (t, table)
+    return t, table
 
 
 def _reference_table(reference: Any, t: np.ndarray) -> np.ndarray:
@@ -943,6 +963,7 @@ def _run_single(
     progress=None,
     record_rows=None,
     metric_setup=None,
+    record_step=None,
 ) -> dict[str, Any]:
     """Float fast path for one run (``progress`` is not reported: a single run is short)."""
     if metric_setup is not None:
@@ -1010,8 +1031,11 @@ def _run_single(
             inputs.append(u)
             commanded.append(u1_cmd)
             signal_rows.append(latest_signals)
-        if metric_setup is not None:
-            tracker.sample(k, t, (k - 1) * plant_step, measure(x)[0], z_fine[k], u[0])
+            if metric_setup is not None:
+                r = k // rec_ratio
+                tracker.sample(
+                    r, r * record_step, (r - 1) * record_step, measure(x)[0], z_fine[r], u[0]
+                )
         if k == n_steps:
             break
         try:
@@ -1060,6 +1084,7 @@ def _run_batch(
     progress=None,
     record_rows=None,
     metric_setup=None,
+    record_step=None,
 ) -> dict[str, Any]:
     """Vectorized path: every component is an array of shape (N,)."""
     z_refs, z_ref_dots, z_ref_ddots = references
@@ -1157,8 +1182,15 @@ def _run_batch(
                         store = signal_store[key] = np.full((n_keep, n_rec), np.nan)
                     value = np.broadcast_to(np.asarray(value, dtype=float), (n,))
                     store[live, r] = (value if record_rows is None else value[keep])[live]
-            if tracker is not None:
-                tracker.sample(k, t, (k - 1) * plant_step, plant.measure(x)[0], z_fine[k], u[0])
+                if tracker is not None:
+                    tracker.sample(
+                        r,
+                        r * record_step,
+                        (r - 1) * record_step,
+                        plant.measure(x)[0],
+                        z_fine[r],
+                        u[0],
+                    )
             if k == n_steps:
                 break
             if progress is not None and k % progress_stride == 0:

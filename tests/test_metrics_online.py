@@ -1,8 +1,8 @@
 """Metrics folded in as runs go (simulate(metrics=True)) against quadanalysis.metrics on traces.
 
 The reference is :func:`quadanalysis.metrics.response_metrics` on the full trace of the same
-run recorded at every plant step; the online metrics must agree with it on both engines, in
-batches that keep no trace at all.
+run recorded on the same grid (every plant step, or every 10 ms); the online metrics must
+agree with it on both engines, in batches that keep no trace at all.
 """
 
 from __future__ import annotations
@@ -56,6 +56,7 @@ def assert_metrics_match(online, traced, index=None):
 
 CASES = {
     "pid-step": (lambda: PID(P), Step(final=-1.0), 8.0, False),
+    "pid-step-10ms": (lambda: PID(P), Step(final=-1.0), 8.0, False),
     "smc-sgn-step-saturated": (lambda: SMC(P), Step(final=-1.0), 3.0, True),
     "smc-tanh-trapezoid": (
         lambda: SMC(P, switching="tanh"),
@@ -80,8 +81,10 @@ def test_online_metrics_equal_the_trace_metrics(case, jit):
     mass = P.m * rng.uniform(0.8, 1.2, 5)
     plant = HoverPlant(P, mass=mass)
     options = {"plant": plant, "batch_size": mass.size, "saturate": saturate, "jit": jit}
+    if case.endswith("10ms"):  # metrics on the record grid, as a campaign's traces
+        options["record_step"] = 0.01
     lean = simulate(make(), reference, duration, record_runs=(), metrics=True, **options)
-    full = simulate(make(), reference, duration, **options)  # every plant step recorded
+    full = simulate(make(), reference, duration, **options)  # the same grid, traces kept
     assert lean.state.shape[0] == 0 and lean.recorded_runs.size == 0
     assert set(lean.metrics) == set(ONLINE_METRIC_KEYS)
     for i in range(mass.size):

@@ -171,6 +171,7 @@ def run_hover(
     plant_step: float,
     ctrl_ratio: int,
     rec_ratio: int,
+    record_step: float,
     references: np.ndarray,
     limits: tuple[float, float] | None,
     bound: float,
@@ -182,7 +183,7 @@ def run_hover(
 
     ``references`` is (z_d, ż_d, z̈_d) at the controller samples, shape (n_ctrl, 3);
     ``record_rows`` lists the runs whose traces are kept (None: all); ``metric_setup`` is
-    (z_d at every plant step, parameters of :func:`online.parameters`) or None.
+    (z_d at the record times, parameters of :func:`online.parameters`) or None.
     """
     single = batch_size is None
     n = 1 if single else batch_size
@@ -234,6 +235,7 @@ def run_hover(
             plant_step,
             ctrl_ratio,
             rec_ratio,
+            record_step,
             refs,
             mass,
             g,

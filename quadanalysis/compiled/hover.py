@@ -150,7 +150,7 @@ def _crossing(met, i, slot, level, k, t, t_prev, x):
 
 @njit(**_JIT)
 def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
-    """Fold sample k (time t, s) of run i into its online metrics (see metrics.py)."""
+    """Fold record k (time t, s) of run i into its online metrics (see metrics.py)."""
     e = y - y_ref
     ae = abs(e)
     if k == 0:
@@ -169,14 +169,16 @@ def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
         e_prev = met[i, M_E_PREV]
         ae_prev = abs(e_prev)
         met[i, M_IAE] += 0.5 * (ae + ae_prev) * dt_prev
-        met[i, M_ISE] += 0.5 * (e**2 + e_prev**2) * dt_prev
+        met[i, M_ISE] += 0.5 * (e * e + e_prev * e_prev) * dt_prev
         # (t - t0)|e| with t0 = 0
         met[i, M_ITAE] += 0.5 * (t * ae + t_prev * ae_prev) * dt_prev
         if ae > met[i, M_MAX_ABS]:
             met[i, M_MAX_ABS] = ae
         u_prev = met[i, M_U_PREV]
         hover = qp[Q_HOVER]
-        met[i, M_ENERGY] += 0.5 * ((u1 - hover) ** 2 + (u_prev - hover) ** 2) * dt_prev
+        met[i, M_ENERGY] += (
+            0.5 * ((u1 - hover) * (u1 - hover) + (u_prev - hover) * (u_prev - hover)) * dt_prev
+        )
         met[i, M_TV] += abs(u1 - u_prev)
         if u1 > met[i, M_PEAK_U]:
             met[i, M_PEAK_U] = u1
@@ -223,6 +225,7 @@ def _hover_range(
     h,
     ctrl_ratio,
     rec_ratio,
+    rec_step,
     refs,
     mass,
     g,
@@ -345,11 +348,20 @@ def _hover_range(
                     rec_cmd[row, r] = u1_cmd
                     if has_signal:
                         rec_sig[row, r] = sig
+                if metric_on:
+                    _metric_sample(
+                        met,
+                        i,
+                        metric_par,
+                        r,
+                        r * rec_step,
+                        (r - 1) * rec_step,
+                        z,
+                        z_fine[r],
+                        u1,
+                        r >= tail_start,
+                    )
                 r += 1
-            if metric_on:
-                _metric_sample(
-                    met, i, metric_par, k, t, (k - 1) * h, z, z_fine[k], u1, k >= tail_start
-                )
             if k == n_steps:
                 break
             acceleration = g - u1 / m
@@ -407,6 +419,7 @@ def _hover_lockstep(
     h,
     ctrl_ratio,
     rec_ratio,
+    rec_step,
     refs,
     mass,
     g,
@@ -527,9 +540,18 @@ def _hover_lockstep(
                 rec_cmd[row, r] = held[i, 1]
                 if has_signal:
                     rec_sig[row, r] = signal[i]
-            if metric_on:
+            if recorded and metric_on:
                 _metric_sample(
-                    met, i, metric_par, k, t, (k - 1) * h, z, z_fine[k], u1, k >= tail_start
+                    met,
+                    i,
+                    metric_par,
+                    r,
+                    r * rec_step,
+                    (r - 1) * rec_step,
+                    z,
+                    z_fine[r],
+                    u1,
+                    r >= tail_start,
                 )
             if k < n_steps:
                 acceleration = g - u1 / mass[i]
@@ -556,6 +578,7 @@ def hover_runs(
     h,
     ctrl_ratio,
     rec_ratio,
+    rec_step,
     refs,
     mass,
     g,
@@ -601,6 +624,7 @@ def hover_runs(
             h,
             ctrl_ratio,
             rec_ratio,
+            rec_step,
             refs,
             mass,
             g,
@@ -641,6 +665,7 @@ def hover_runs(
             h,
             ctrl_ratio,
             rec_ratio,
+            rec_step,
             refs,
             mass,
             g,
@@ -679,6 +704,7 @@ def hover_runs_parallel(
     h,
     ctrl_ratio,
     rec_ratio,
+    rec_step,
     refs,
     mass,
     g,
@@ -721,6 +747,7 @@ def hover_runs_parallel(
             h,
             ctrl_ratio,
             rec_ratio,
+            rec_step,
             refs,
             mass,
             g,
@@ -754,6 +781,8 @@ def hover_runs_parallel(
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel with the argument types the engine uses."""
     empty3 = np.zeros((0, 1, 2))
+    refs = np.zeros((2, 3))
+    refs.setflags(write=False)  # the engine's reference tables are read-only
     hover_runs(
         0,
         2,
@@ -761,7 +790,8 @@ def warm_up() -> None:
         1e-3,
         1,
         1,
-        np.zeros((2, 3)),
+        1e-3,
+        refs,
         np.ones(1),
         9.81,
         1,

@@ -2,7 +2,8 @@
 
 The metrics are those of :func:`quadanalysis.metrics.response_metrics` (``kind="step"``, the
 step from each run's own z at t = 0 to the final reference, as the robustness campaigns take
-it) on z and z_d sampled at every plant step, with the same definitions, except ``lag`` (a search
+it) on z, z_d and U1 at the record times (every ``record_step``, whether or not the trace is
+kept), with the same definitions, except ``lag`` (a search
 over shifted copies of the whole trace, which no running sum gives). Each run keeps one row
 of :data:`N_METRIC_SLOTS` floats, whatever the duration: memory is linear in the number of
 runs and independent of the length of the run.
@@ -74,22 +75,19 @@ _LIMIT_ATOL = 1e-9  # control_metrics' default
 
 
 def parameters(
-    z_fine: np.ndarray,
-    n_steps: int,
-    plant_step: float,
+    z_rec: np.ndarray,
+    record_step: float,
     hover_thrust: float,
     limits: tuple[float, float] | None,
     band: float,
 ) -> np.ndarray:
-    """The shared parameter row: the final reference ``z_fine[-1]`` (m), the band, etc.
+    """The shared parameter row: the final reference ``z_rec[-1]`` (m), the band, etc.
 
     Parameters
     ----------
-    z_fine : ndarray (n_steps + 1,)
-        The true reference z_d at every plant step, m.
-    n_steps : int
-        Plant steps in the run.
-    plant_step : float
+    z_rec : ndarray (K,)
+        The true reference z_d at the record times k·record_step, m (the metrics' grid).
+    record_step : float
         s.
     hover_thrust : float
         m g for the control energy, N.
@@ -100,8 +98,9 @@ def parameters(
     """
     if not (isinstance(band, int | float) and 0.0 < band < 1.0):
         raise ValueError(f"settling_band={band!r} is invalid: must be a number in (0, 1)")
-    t = np.arange(n_steps + 1) * plant_step
+    t = np.arange(z_rec.size) * record_step
     tail = t >= t[-1] - _STEADY_FRACTION * (t[-1] - t[0])
+    z_fine = z_rec
     q = np.zeros(N_PARAMETER_SLOTS)
     q[Q_YF] = z_fine[-1]
     q[Q_BAND] = band
@@ -130,7 +129,7 @@ class OnlineMetrics:
         self.rows = np.zeros((n_runs, N_METRIC_SLOTS))
 
     def sample(self, k: int, t: float, t_prev: float, y: Any, y_ref: float, u1: Any) -> None:
-        """Fold in plant-step sample k at time t (s): z (m) and the applied U1 (N) per run."""
+        """Fold in record k at time t (s): z (m) and the applied U1 (N) per run."""
         m, q = self.rows, self.q
         y = np.atleast_1d(np.asarray(y, dtype=float))
         u1 = np.atleast_1d(np.asarray(u1, dtype=float))
@@ -204,8 +203,8 @@ def finish(
     rows: np.ndarray,
     q: np.ndarray,
     diverged: Any,
-    n_steps: int,
-    plant_step: float,
+    n_samples: int,
+    record_step: float,
     single: bool,
 ) -> dict[str, Any]:
     """The metrics of :data:`ONLINE_METRIC_KEYS` from the rows (units as in metrics.py).
@@ -215,8 +214,8 @@ def finish(
     Floats for a single run, arrays of shape (N,) for a batch.
     """
     m = rows
-    duration = n_steps * plant_step
-    last_index = n_steps
+    last_index = n_samples - 1
+    duration = last_index * record_step
     with np.errstate(invalid="ignore", divide="ignore"):
         out: dict[str, np.ndarray] = {
             "iae": m[:, M_IAE].copy(),
@@ -235,8 +234,8 @@ def finish(
         e0, e1 = m[:, M_E0], m[:, M_E1]
         target = np.sign(e0) * q[Q_BAND]
         frac = np.clip(np.nan_to_num((e0 - target) / (e0 - e1)), 0.0, 1.0)
-        t_last = last * plant_step
-        t_next = (last + 1.0) * plant_step
+        t_last = last * record_step
+        t_next = (last + 1.0) * record_step
         settle = t_last + frac * (t_next - t_last)
         settle = np.where(last == last_index, np.nan, settle)
         out["settling_time"] = np.where(last < 0.0, 0.0, settle)
