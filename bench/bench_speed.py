@@ -12,8 +12,10 @@ per-repeat ratios):
   cache filled (loading), each timing its first ``simulate``; and the whole-process
   ``quadanalysis simulate --controller pid --json`` with ``QUADANALYSIS_JIT`` on and off.
 * **Batch of 1e5 PID runs, metrics only** (mass ±30 %, ``record_runs=()``, ``metrics=True``
-  on a 10 ms grid, as the robustness campaigns record) in a child process that reports its wall time and peak RSS; wall time over N = 1e3..1e5 in
-  another child, a line fitted (R²).
+  on a 10 ms grid, as the robustness campaigns record) in a child process that reports its
+  wall time and peak RSS; wall time over N = 1e3..1e5 in another child, a line fitted (R²).
+* **MPC 20 s run**: the law in Python, the plant compiled between its samples, beside the
+  pure-Python engine.
 * **MPC step**: see bench_mpc (targets ≤ 10 µs active, ≤ 3 µs inactive); here the exactness
   at r_w = 1e-4 (κ(H) ≈ 6e7) against the closed form (no constraint active); with active
   constraints the tests check the moves against an enumerated QP.

@@ -615,6 +615,13 @@ def simulate(
     spec = compiled.law_spec(controller, plant)
     if spec is not None and compiled.enabled(jit):
         recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
+    elif (
+        spec is None
+        and type(plant) is HoverPlant
+        and ctrl_ratio >= compiled.HELD_MIN_RATIO
+        and compiled.enabled(jit)
+    ):
+        recorded = compiled.run_hover_held(references=ref_ctrl, **options)
     engine_name = "compiled" if recorded is not None else "python"
     if (
         recorded is None

@@ -187,3 +187,44 @@ def test_batch_progress_is_reported_the_same_on_both_paths():
 def test_compile_time_is_reported():
     compiled.warm_up()
     assert compiled.compile_seconds() is not None and compiled.compile_seconds() >= 0.0
+
+
+# The MPC's law (and any law the kernels do not know) on the hover plant: the law in Python at
+# its samples, the plant stepped by the kernel in between.
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"saturate": True, "record_step": 0.01},
+        {"x0": np.array([[0.0, 0.0], [0.0, 0.5], [0.0, 3000.0]]), "record_step": 0.002},
+        {"batch_size": 4, "record_runs": [1, 2], "metrics": True, "saturate": True},
+    ],
+)
+def test_mpc_runs_with_a_compiled_plant_equal_the_python_engine(options):
+    from quadanalysis.controllers.mpc import MPC
+
+    p = QuadParams.preset("os4")
+    reference = Trapezoid(target=-5.0, rate=1.0, t_start=0.5, hold=1.0)
+    fast, slow = both(lambda: MPC(p), reference, 6.0, **options)
+    assert_equal_runs(fast, slow, tol=0.0)
+    np.testing.assert_array_equal(fast.solver_failures, slow.solver_failures)
+    if "x0" in options:  # a run diverging between two controller samples
+        assert fast.diverged.tolist() == [False, False, True]
+        assert 0.0 < fast.divergence_time[2] < 0.05
+    if options.get("metrics"):
+        for key in fast.metrics:
+            np.testing.assert_allclose(fast.metrics[key], slow.metrics[key], rtol=1e-12)
+
+
+def test_a_slow_python_law_runs_with_a_compiled_plant():
+    p = QuadParams.preset("os4")
+    make = lambda: ShiftedPID(p, dt=0.02)  # noqa: E731 - a subclass: the law stays in Python
+    fast, slow = both(make, SCENARIOS["sine"][0], 3.0, saturate=True)
+    assert_equal_runs(fast, slow, tol=0.0)
+    progress = {True: [], False: []}
+    for jit in (True, False):
+        simulate(make(), Step(final=-1.0), 1.0, batch_size=2, jit=jit,
+                 progress=progress[jit].append)  # fmt: skip
+    assert progress[True] == progress[False]

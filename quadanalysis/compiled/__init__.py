@@ -9,7 +9,9 @@
   (mass a float or one per run) with :class:`~quadanalysis.controllers.pid.PID` (every
   option), :class:`~quadanalysis.controllers.smc.SMC` (sgn, sat, tanh) or
   :class:`~quadanalysis.simulate.OpenLoop` — exactly these classes, not subclasses, which may
-  change the law.
+  change the law — compiled whole; any other law on the hover plant (the MPC's) sampled at
+  least every :data:`HELD_MIN_RATIO` plant steps runs in Python at its samples while the
+  kernel steps the plant in between (:func:`run_hover_held`).
 
 Anything else runs on the pure-Python engine, with the same results (tests hold the two
 paths equal to 1e-12). numba is imported only when a compiled run is first asked for, so
@@ -30,7 +32,15 @@ import numpy as np
 
 from quadanalysis.compiled import online
 
-__all__ = ["available", "enabled", "law_spec", "run_hover", "warm_up", "compile_seconds"]
+__all__ = [
+    "available",
+    "enabled",
+    "law_spec",
+    "run_hover",
+    "run_hover_held",
+    "warm_up",
+    "compile_seconds",
+]
 
 ENV = "QUADANALYSIS_JIT"
 _ON, _OFF = ("", "1", "true", "yes", "on"), ("0", "false", "no", "off")
@@ -318,3 +328,196 @@ def _write_back(controller: Any, code: int, state: np.ndarray, signal: np.ndarra
             controller._filtered_derivative = value(state[:, 1])
     elif code == 2:
         controller._s = value(state[:, 0])
+
+
+#: Below this many plant steps per controller sample, a kernel call per sample costs more
+#: than the pure-Python engine's steps.
+HELD_MIN_RATIO = 10
+
+
+def run_hover_held(
+    *,
+    controller: Any,
+    plant: Any,
+    x0: np.ndarray,
+    batch_size: int | None,
+    n_steps: int,
+    plant_step: float,
+    ctrl_ratio: int,
+    rec_ratio: int,
+    record_step: float,
+    references: np.ndarray,
+    limits: tuple[float, float] | None,
+    bound: float,
+    progress: Callable[[float], None] | None,
+    record_rows: np.ndarray | None,
+    metric_setup: tuple[np.ndarray, np.ndarray] | None,
+) -> dict[str, Any] | None:
+    """A Python law (the MPC's, any controller) on the hover plant, the plant compiled.
+
+    The law runs in Python at its samples exactly as in the pure-Python engine (same
+    divergence check first, diverged runs of a batch frozen at 0); between samples the kernel
+    holds its output, steps the plant, records and checks. None if the plant does not fit.
+    """
+    single = batch_size is None
+    n = 1 if single else batch_size
+    mass = _mass(plant, n)
+    if mass is None or (single and np.ndim(plant.mass) != 0) or x0.shape[-1] != 2:
+        return None
+    kernels = _kernels()
+    x = np.array(np.broadcast_to(x0, (n, 2)), dtype=float)
+    held = np.zeros((n, 2))
+    held[:, 1] = math.nan
+    acc = np.zeros((n, 3))
+    acc[:, 0] = -math.inf
+    signal = np.zeros(n)
+    law_state = np.zeros((n, 3))
+    diverged = np.zeros(n, dtype=np.bool_)
+    divergence_time = np.full(n, math.nan)
+    n_rec = n_steps // rec_ratio + 1
+    index = np.full(n, -1, dtype=np.int64)
+    rows = np.arange(n) if record_rows is None else record_rows
+    index[rows] = np.arange(rows.size)
+    rec_x = np.empty((rows.size, n_rec, 2))
+    rec_u = np.empty((rows.size, n_rec, 4))
+    rec_cmd = np.empty((rows.size, n_rec))
+    no_signal = np.empty((0, n_rec))
+    stores: dict[str, np.ndarray] = {}
+    if metric_setup is None:
+        metric_on, z_fine = False, np.zeros(1)
+        q = np.zeros(online.N_PARAMETER_SLOTS)
+        met = np.zeros((1, online.N_METRIC_SLOTS))
+    else:
+        metric_on = True
+        z_fine, q = metric_setup
+        met = np.zeros((n, online.N_METRIC_SLOTS))
+    low, high = limits if limits is not None else (-math.inf, math.inf)
+    limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
+    refs = np.ascontiguousarray(references, dtype=float)
+    g = float(plant.g)
+    kernel = kernels.hover_runs_parallel if n >= _PARALLEL_RUNS else kernels.hover_runs
+    law = controller.altitude_thrust
+    stride = max(1, n_steps // 20)
+    n_ctrl = (n_steps - 1) // ctrl_ratio + 1  # samples at k = j·ctrl_ratio < n_steps
+    for j in range(n_ctrl):
+        k = j * ctrl_ratio
+        k_next = k + ctrl_ratio if j < n_ctrl - 1 else n_steps + 1
+        t = k * plant_step
+        r_lo = -(-k // rec_ratio)  # the records of this segment: r_lo <= r < r_hi
+        r_hi = (min(k_next, n_steps + 1) - 1) // rec_ratio + 1
+        if single:
+            # Python floats: numpy on one-element arrays would cost more than the segment.
+            z, z_dot = float(x[0, 0]), float(x[0, 1])
+            if not (abs(z - refs[j, 0]) <= bound and math.isfinite(z + z_dot)):
+                diverged[0] = True
+                divergence_time[0] = t
+                if index[0] >= 0:
+                    rec_x[0, r_lo:] = rec_u[0, r_lo:] = rec_cmd[0, r_lo:] = math.nan
+                break
+            law_state[0, 0] = float(law(t, z, z_dot, 0.0, 0.0, *refs[j].tolist()))
+            if r_hi > r_lo:
+                for key, value in controller.signals().items():
+                    store = stores.get(key)
+                    if store is None:
+                        store = stores[key] = np.full((rows.size, n_rec), math.nan)
+                    store[0, r_lo:r_hi] = value
+        else:
+            z, z_dot = x[:, 0], x[:, 1]
+            with np.errstate(invalid="ignore"):
+                finite = np.isfinite(z) & np.isfinite(z_dot)
+                bad = ~((np.abs(z - refs[j, 0]) <= bound) & finite) & ~diverged
+            if bad.any():
+                diverged |= bad
+                divergence_time[bad] = t
+                for i in np.flatnonzero(bad & (index >= 0)).tolist():
+                    row = index[i]
+                    rec_x[row, r_lo:] = rec_u[row, r_lo:] = rec_cmd[row, r_lo:] = math.nan
+            # Diverged runs frozen at 0, as the pure-Python batch gives its laws.
+            live = ~diverged
+            zs = np.where(live, z, 0.0)
+            zds = np.where(live, z_dot, 0.0)
+            u1 = law(t, zs, zds, 0.0, 0.0, *refs[j].tolist())
+            law_state[:, 0] = np.broadcast_to(np.asarray(u1, dtype=float), (n,))
+            if r_hi > r_lo:
+                live_rows = live[rows]
+                for key, value in controller.signals().items():
+                    store = stores.get(key)
+                    if store is None:
+                        store = stores[key] = np.full((rows.size, n_rec), math.nan)
+                    value = np.broadcast_to(np.asarray(value, dtype=float), (n,))[rows]
+                    store[live_rows, r_lo:r_hi] = value[live_rows, None]
+        if progress is not None and not single:
+            for m in range(-(-k // stride) * stride, min(k_next, n_steps), stride):
+                progress(m / n_steps)
+        kernel(
+            k,
+            k_next,
+            n_steps,
+            plant_step,
+            ctrl_ratio,
+            rec_ratio,
+            record_step,
+            refs,
+            mass,
+            g,
+            3,
+            np.zeros(11),
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limits is not None,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            no_signal,
+            metric_on,
+            z_fine,
+            q,
+            met,
+        )
+    if progress is not None and not single:
+        progress(1.0)
+    # A run that diverged inside a segment had its signals written past its divergence.
+    t_rec = np.arange(n_rec) * record_step
+    for i in np.flatnonzero(diverged & (index >= 0)).tolist():
+        after = t_rec >= divergence_time[i] - 1e-12 * max(1.0, divergence_time[i])
+        for store in stores.values():
+            store[index[i], after] = math.nan
+    if single:
+        signals = {} if divergence_time[0] == 0.0 else {k: v[0] for k, v in stores.items()}
+        out = {
+            "state": rec_x[0],
+            "u": rec_u[0],
+            "u1_commanded": rec_cmd[0],
+            "diverged": bool(diverged[0]),
+            "divergence_time": float(divergence_time[0]),
+            "signals": signals,
+            "peak_thrust": float(acc[0, 0]),
+            "control_total_variation": float(acc[0, 1]),
+            "time_at_limit": float(acc[0, 2]),
+        }
+    else:
+        out = {
+            "state": rec_x,
+            "u": rec_u,
+            "u1_commanded": rec_cmd,
+            "diverged": diverged,
+            "divergence_time": divergence_time,
+            "signals": stores,
+            "peak_thrust": acc[:, 0].copy(),
+            "control_total_variation": acc[:, 1].copy(),
+            "time_at_limit": acc[:, 2].copy(),
+        }
+    if metric_on:
+        out["metric_rows"] = met
+    return out

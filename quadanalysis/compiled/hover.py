@@ -57,7 +57,7 @@ from quadanalysis.compiled.online import (
 )
 
 # Law codes (see quadanalysis.compiled.law_spec).
-LAW_CONSTANT, LAW_PID, LAW_SMC = 0, 1, 2
+LAW_CONSTANT, LAW_PID, LAW_SMC, LAW_HELD = 0, 1, 2, 3  # HELD: U1 given by Python in s0
 # PID parameter slots.
 P_KP, P_KI, P_KD, P_DT, P_HOVER, P_FILTER, P_TF, P_AW, P_AW_LOW, P_AW_HIGH, P_TT = range(11)
 N_LAW_PARAMETERS = 11  # every law's parameter array is padded to this length
@@ -130,6 +130,8 @@ def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
             par[S_KB] * s + par[S_KA] * sw + c * error_rate + par[S_G] - z_d_ddot
         )
         return thrust, s, s, s1, s2
+    if code == LAW_HELD:
+        return s0, 0.0, s0, s1, s2
     return par[0], 0.0, s0, s1, s2
 
 
