@@ -329,8 +329,28 @@ def mpc_exactness() -> list[Row]:
     ]
 
 
+def mpc_run(quick: bool) -> list[Row]:
+    from quadanalysis.controllers.mpc import MPC
+
+    p = QuadParams()
+    fns = {
+        "compiled": lambda: simulate(MPC(p), STEP, DURATION, jit=True).z,
+        "python": lambda: simulate(MPC(p), STEP, DURATION, jit=False).z,
+    }
+    stats = measure_group(fns, repeats=3 if quick else 7, warmup=1, scale=1e3, unit="ms")
+    return [
+        Row(SECTION, "MPC 20 s run, plant compiled between samples", stats["compiled"]),
+        Row(SECTION, "MPC 20 s run, pure-Python engine", stats["python"]),
+        Row(
+            SECTION,
+            "MPC 20 s run speed-up from the compiled plant",
+            ratio_stats(stats["python"], stats["compiled"]),
+        ),
+    ]
+
+
 def run(quick: bool = False) -> Section:
-    rows = single_runs(quick) + first_calls() + batches(quick) + mpc_exactness()
+    rows = single_runs(quick) + mpc_run(quick) + first_calls() + batches(quick) + mpc_exactness()
     details = {
         "jit_available": compiled.available(),
         "compile_seconds_this_process": compiled.compile_seconds(),
