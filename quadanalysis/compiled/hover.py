@@ -483,7 +483,11 @@ def _hover_lockstep(
         recorded = phase_r == 0
         control = (phase_c == 0 and k < n_steps) or k == 0
         check = control or recorded or k == n_steps
+        # Loop-invariant over the runs: loaded once (the compiler cannot prove that the
+        # record stores below leave them alone).
         z_d = refs[j, 0]
+        z_d_dot = refs[j, 1]
+        z_d_ddot = refs[j, 2]
         for i in range(i_start, i_stop):
             if diverged[i]:
                 continue
@@ -507,8 +511,8 @@ def _hover_lockstep(
                     z,
                     z_dot,
                     z_d,
-                    refs[j, 1],
-                    refs[j, 2],
+                    z_d_dot,
+                    z_d_ddot,
                 )
                 law_state[i, 0] = s0
                 law_state[i, 1] = s1
