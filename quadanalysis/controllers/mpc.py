@@ -593,7 +593,9 @@ class MPC(AltitudeController):
             + ")",
             "q_of",
         )
-        self._qp = _ExactQP(self._P, self._A_con, self._l0, self._u0, self._shift, self._u1_max)
+        self._qp = _ExactQP(
+            self._P, self._A_con, self._l0, self._u0, self._shift, self._u1_max, self._Gq
+        )
 
     def _new_solver(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
         import osqp
@@ -725,7 +727,7 @@ class MPC(AltitudeController):
                 ok = math.isfinite(u_prev)
             if ok and math.isfinite(du_free):
                 if rs is None:
-                    q = self._q_of(z_d, dz, dzd, z)
+                    q = self._qp.screen(z_d, dz, dzd, z, du_free, u_prev)
                 else:
                     q = tuple(
                         (
@@ -733,7 +735,9 @@ class MPC(AltitudeController):
                             + self._Gx @ np.array((dz, dzd, z))
                         ).tolist()
                     )
-                if self._qp.free_feasible(*q, du_free, u_prev):
+                    if self._qp.free_feasible(*q, du_free, u_prev):
+                        q = None
+                if q is None:  # the unconstrained optimum is feasible: it is the optimum
                     self._active[0] = None
                     status = STATUS_SOLVED
                 else:
@@ -927,7 +931,9 @@ class _ExactQP:
     (one run) and on (N,) arrays (a batch), so that a batch reproduces single runs exactly.
     """
 
-    def __init__(self, P: np.ndarray, A: np.ndarray, l0, u0, shift, scale: float) -> None:
+    def __init__(
+        self, P: np.ndarray, A: np.ndarray, l0, u0, shift, scale: float, gq: np.ndarray
+    ) -> None:
         self.nc = P.shape[0]
         self._p = np.array(P, dtype=float)
         self._a = np.array(A, dtype=float)
@@ -952,6 +958,17 @@ class _ExactQP:
         vector.append("    return ok")
         self.free_feasible = _compile("\n".join(scalar), "free_feasible")
         self.free_mask = _compile("\n".join(vector), "free_mask")
+        # The held set-point's q = Gq·(z_d, Δz, Δż, z) and the screening in one call: None
+        # when the unconstrained optimum is feasible, else q (the hot path of a sample).
+        names = ["z_d", "dz", "dzd", "z"]
+        screen = ["def screen(z_d, dz, dzd, z, du0, up):"]
+        screen += [f"    q{j} = {_dot(row, names)}" for j, row in enumerate(gq.tolist())]
+        screen += ["    " + ln for ln in lines]
+        result = f"({', '.join(q)},)"
+        for check in self._row_checks([f"x{j}" for j in range(self.nc)]):
+            screen.append(f"    if not ({check}):\n        return {result}")
+        screen.append("    return None")
+        self.screen = _compile("\n".join(screen), "screen")
 
     def _row_checks(self, x: list[str]) -> list[str]:
         tol = self.primal_tol
