@@ -136,13 +136,12 @@ def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
 
 
 @njit(**_JIT)
-def _crossing(met, i, slot, level, k, t, t_prev, x):
+def _crossing(met, i, slot, level, k, t, t_prev, x, x0):
     # First sample at or above ``level``, interpolated back to the crossing (metrics.py).
-    if math.isnan(met[i, slot]) and x >= level:
+    if x >= level and math.isnan(met[i, slot]):
         if k == 0:
             met[i, slot] = t
         else:
-            x0 = met[i, M_X_PREV]
             frac = (level - x0) / (x - x0)
             if math.isnan(frac):
                 frac = 0.0
@@ -153,6 +152,12 @@ def _crossing(met, i, slot, level, k, t, t_prev, x):
 @njit(**_JIT)
 def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
     """Fold record k (time t, s) of run i into its online metrics (see metrics.py)."""
+    # Parameters first, into locals: loads from qp after a store to met would have to be
+    # repeated (the two arrays might alias), which made a sample cost ~4 plant steps.
+    hover = qp[Q_HOVER]
+    limited = qp[Q_LIMITED] != 0.0
+    atol, low, high = qp[Q_ATOL], qp[Q_LOW], qp[Q_HIGH]
+    band, rise_low, rise_high = qp[Q_BAND], qp[Q_RISE_LOW], qp[Q_RISE_HIGH]
     e = y - y_ref
     ae = abs(e)
     if k == 0:
@@ -169,37 +174,41 @@ def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
     else:
         dt_prev = t - t_prev
         e_prev = met[i, M_E_PREV]
-        ae_prev = abs(e_prev)
-        met[i, M_IAE] += 0.5 * (ae + ae_prev) * dt_prev
-        met[i, M_ISE] += 0.5 * (e * e + e_prev * e_prev) * dt_prev
-        # (t - t0)|e| with t0 = 0
-        met[i, M_ITAE] += 0.5 * (t * ae + t_prev * ae_prev) * dt_prev
-        if ae > met[i, M_MAX_ABS]:
-            met[i, M_MAX_ABS] = ae
         u_prev = met[i, M_U_PREV]
-        hover = qp[Q_HOVER]
-        met[i, M_ENERGY] += (
+        ae_prev = abs(e_prev)
+        iae = met[i, M_IAE] + 0.5 * (ae + ae_prev) * dt_prev
+        ise = met[i, M_ISE] + 0.5 * (e * e + e_prev * e_prev) * dt_prev
+        # (t - t0)|e| with t0 = 0
+        itae = met[i, M_ITAE] + 0.5 * (t * ae + t_prev * ae_prev) * dt_prev
+        energy = met[i, M_ENERGY] + (
             0.5 * ((u1 - hover) * (u1 - hover) + (u_prev - hover) * (u_prev - hover)) * dt_prev
         )
-        met[i, M_TV] += abs(u1 - u_prev)
-        if u1 > met[i, M_PEAK_U]:
+        tv = met[i, M_TV] + abs(u1 - u_prev)
+        max_abs = met[i, M_MAX_ABS]
+        peak_u = met[i, M_PEAK_U]
+        at_limit = met[i, M_AT_LIMIT]
+        if limited:
+            now = 1.0 if (abs(u1 - low) <= atol or abs(u1 - high) <= atol) else 0.0
+            before = 1.0 if (abs(u_prev - low) <= atol or abs(u_prev - high) <= atol) else 0.0
+            at_limit = at_limit + 0.5 * (now + before) * dt_prev
+        met[i, M_IAE] = iae
+        met[i, M_ISE] = ise
+        met[i, M_ITAE] = itae
+        met[i, M_ENERGY] = energy
+        met[i, M_TV] = tv
+        met[i, M_AT_LIMIT] = at_limit
+        if ae > max_abs:
+            met[i, M_MAX_ABS] = ae
+        if u1 > peak_u:
             met[i, M_PEAK_U] = u1
-        if qp[Q_LIMITED] != 0.0:
-            atol = qp[Q_ATOL]
-            now = 1.0 if (abs(u1 - qp[Q_LOW]) <= atol or abs(u1 - qp[Q_HIGH]) <= atol) else 0.0
-            before = (
-                1.0
-                if (abs(u_prev - qp[Q_LOW]) <= atol or abs(u_prev - qp[Q_HIGH]) <= atol)
-                else 0.0
-            )
-            met[i, M_AT_LIMIT] += 0.5 * (now + before) * dt_prev
         met[i, M_E_PREV] = e
         met[i, M_U_PREV] = u1
     span = met[i, M_SPAN]
     if span != 0.0:
         x = (y - met[i, M_Y0]) / span
-        _crossing(met, i, M_RISE_LOW, qp[Q_RISE_LOW], k, t, t_prev, x)
-        _crossing(met, i, M_RISE_HIGH, qp[Q_RISE_HIGH], k, t, t_prev, x)
+        x_prev = met[i, M_X_PREV]
+        _crossing(met, i, M_RISE_LOW, rise_low, k, t, t_prev, x, x_prev)
+        _crossing(met, i, M_RISE_HIGH, rise_high, k, t, t_prev, x, x_prev)
         if x > met[i, M_BEST_X]:
             met[i, M_BEST_X] = x
             met[i, M_PEAK_TIME] = t
@@ -207,7 +216,7 @@ def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
         err = x - 1.0
         if k > 0 and met[i, M_LAST_OUT] == k - 1:
             met[i, M_E1] = err
-        if abs(err) > qp[Q_BAND]:
+        if abs(err) > band:
             met[i, M_LAST_OUT] = k
             met[i, M_E0] = err
             met[i, M_E1] = err
