@@ -698,7 +698,7 @@ def _times(n: int, step: float) -> np.ndarray:
 
 _GRID_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 _GRID_CACHE_ENTRIES = 8
-_GRID_CACHE_MAX_SAMPLES = 2_000_000
+_GRID_CACHE_MAX_SAMPLES = 200_001  # 200 s at 1 ms: at most ~50 MB kept
 
 
 def _reference_grid(reference: Any, n: int, step: float) -> tuple[np.ndarray, np.ndarray]:
