@@ -621,3 +621,19 @@ def test_float_loop_is_the_generic_loop_exactly(make, saturate, monkeypatch):
     diverging.append(simulate(OpenLoop(P, 1e6, sample_time=0.1), HOLD, 1.0, jit=False))
     np.testing.assert_array_equal(diverging[0].state, diverging[1].state)
     assert diverging[0].divergence_time == diverging[1].divergence_time == pytest.approx(0.012)
+
+
+def test_reference_grid_is_shared_read_only_and_any_callable_still_works():
+    first = simulate(PID(P), Step(final=-1.0), 0.5)
+    second = simulate(PID(P), Step(final=-1.0), 0.5)  # an equal reference: the same grid
+    assert not first.reference.flags.writeable and not first.t.flags.writeable
+    np.testing.assert_array_equal(first.reference, second.reference)
+    np.testing.assert_array_equal(first.z, second.z)
+
+    def ramp(t):  # a plain callable, evaluated every time
+        t = np.asarray(t, dtype=float)
+        return -0.5 * t, np.full_like(t, -0.5), np.zeros_like(t)
+
+    by_callable = simulate(PID(P), ramp, 0.5, record_step=0.01)
+    np.testing.assert_array_equal(by_callable.z_ref, -0.5 * by_callable.t)
+    assert by_callable.z[-1] < 0.0
