@@ -769,6 +769,151 @@ def _check_positive(name: str, value: Any) -> None:
         raise SimulationError(f"{name}={value!r} is invalid: must be a finite number > 0")
 
 
+_LAWS_FLOAT = {
+    # The law of one sample in plain floats, each as its class computes it (same order of
+    # operations, so the same numbers): PID.altitude_thrust, SMC.altitude_thrust on the level
+    # hover plant (cos φ cos θ = 1), OpenLoop.
+    "pid-plain": """
+error = z - z_d
+integral = integral + ki_dt * error
+u1_cmd = hover + kp * error + kd * (z_dot - z_ref_dots[J]) + integral
+signal = integral
+""",
+    "pid": """
+error = z - z_d
+error_rate = z_dot - z_ref_dots[J]
+if filtered:
+    if filtered_rate is None:
+        filtered_rate = error_rate
+    filtered_rate = filtered_rate + dt / (tf + dt) * (error_rate - filtered_rate)
+    error_rate = filtered_rate
+new_integral = integral + ki * dt * error
+u1_cmd = hover + kp * error + kd * error_rate + new_integral
+if aw == 1.0:
+    if (u1_cmd > aw_high and error > 0) or (u1_cmd < aw_low and error < 0):
+        new_integral = integral
+    u1_cmd = hover + kp * error + kd * error_rate + new_integral
+elif aw == 2.0:
+    saturated = min(max(u1_cmd, aw_low), aw_high)
+    new_integral = new_integral + dt * (saturated - u1_cmd) / tt
+integral = signal = new_integral
+""",
+    "smc": """
+error = z - z_d
+error_rate = z_dot - z_ref_dots[J]
+s = error_rate + c * error
+SWITCH
+u1_cmd = (mass_nominal / 1.0) * (kb * s + ka * sw + c * error_rate + g_nominal - z_ref_ddots[J])
+signal = s
+""",
+    "constant": """
+u1_cmd = kp
+""",
+}
+_SWITCH_FLOAT = {
+    0.0: "sw = (s > 0.0) * 1.0 - (s < 0.0) * 1.0",
+    1.0: "sw = min(max(s / phi, -1.0), 1.0)",
+    2.0: "sw = tanh(s / phi)",
+}
+_FLOAT_LOOPS: dict[tuple, Any] = {}
+
+
+def _indent(text: str, spaces: int) -> str:
+    return "".join(" " * spaces + line + "\n" for line in text.strip("\n").splitlines())
+
+
+def _float_loop(law: str, switch: float, limited: bool, every_ctrl: bool, every_rec: bool):
+    """The run loop specialised (as source, compiled once) for a law and the run's layout:
+    branches that are decided before the run are left out of the per-step code."""
+    key = (law, switch, limited, every_ctrl, every_rec)
+    loop = _FLOAT_LOOPS.get(key)
+    if loop is not None:
+        return loop
+    index = "k" if every_ctrl else "j"
+    law_code = (
+        _LAWS_FLOAT[law]
+        .replace("SWITCH", _SWITCH_FLOAT.get(switch, ""))
+        .replace("[J]", f"[{index}]")
+    )
+    diverge = "diverged, divergence_time = True, k * h\nbreak"
+    control = (
+        f"z_d = z_refs[{index}]\n"
+        "if not (abs(z - z_d) <= bound and isfinite(z + z_dot)):\n"
+        + _indent(diverge, 4)
+        + law_code.strip("\n")
+        + "\n"
+    )
+    if limited:
+        control += (
+            "previous = u1\n"
+            "u1 = low if u1_cmd < low else (high if u1_cmd > high else u1_cmd)\n"
+            "if k:\n    variation += abs(u1 - previous)\n"
+            "if u1 - low <= limit_tolerance or high - u1 <= limit_tolerance:\n"
+            "    at_limit += ctrl_dt\n"
+        )
+    else:
+        control += "if k:\n    variation += abs(u1_cmd - u1)\nu1 = u1_cmd\n"
+    control += "if u1 > peak:\n    peak = u1\n"
+    check = f"if not (abs(z - z_refs[{index}]) <= bound and isfinite(z + z_dot)):\n" + _indent(
+        diverge, 4
+    )
+    record = "record_z(z)\nrecord_z_dot(z_dot)\nrecord_cmd(u1_cmd)\nrecord_signal(signal)\n"
+    if limited:  # else the applied U1 is the commanded one
+        record += "record_u1(u1)\n"
+    body = ""
+    if every_ctrl:
+        body += control
+    else:
+        body += "if phase_c == 0:\n" + _indent(control, 4)
+        body += ("else:\n" if every_rec else "elif phase_r == 0:\n") + _indent(check, 4)
+    body += record if every_rec else "if phase_r == 0:\n" + _indent(record, 4)
+    body += (
+        "acceleration = g - u1 / m\n"
+        "z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration\n"
+    )
+    if not every_ctrl:
+        body += "phase_c += 1\nif phase_c == ctrl_ratio:\n    phase_c = 0\n    j += 1\n"
+    if not every_rec:
+        body += "phase_r += 1\nif phase_r == rec_ratio:\n    phase_r = 0\n"
+    final_index = "n_steps" if every_ctrl else "j"
+    final = (
+        f"if not (abs(z - z_refs[{final_index}]) <= bound and isfinite(z + z_dot)):\n"
+        "    diverged, divergence_time = True, n_steps * h\n"
+        + ("else:\n" if every_rec else "elif phase_r == 0:\n")
+        + _indent(record, 4)
+    )
+    source = (
+        "def run(z, z_dot, n_steps, ctrl_ratio, rec_ratio, z_refs, z_ref_dots, z_ref_ddots,\n"
+        "        parameters, bound, low, high, limit_tolerance, ctrl_dt, m, g, h, isfinite,\n"
+        "        tanh):\n"
+        + _indent(
+            "kp, ki, kd, dt, hover, filtered, tf, aw, aw_low, aw_high, tt = parameters\n"
+            "ka, kb, c, phi, mass_nominal, g_nominal = kp, ki, kd, hover, filtered, tf\n"
+            "ki_dt = ki * dt\n"
+            "half_h2 = 0.5 * h * h\n"
+            "integral = 0.0\nfiltered_rate = None\nsignal = 0.0\n"
+            "zs, z_dots, u1s, commanded, signals = [], [], [], [], []\n"
+            "record_z, record_z_dot = zs.append, z_dots.append\n"
+            "record_u1, record_cmd, record_signal = u1s.append, commanded.append, "
+            "signals.append\n"
+            "u1 = u1_cmd = 0.0\npeak = -math.inf\nvariation = 0.0\nat_limit = 0.0\n"
+            "diverged = False\ndivergence_time = math.nan\n"
+            "phase_c = phase_r = j = 0\n"
+            "for k in range(n_steps):\n"
+            + _indent(body, 4)
+            + "else:\n"
+            + _indent(final, 4)
+            + "return (zs, z_dots, u1s, commanded, signals, peak, variation, at_limit,\n"
+            "        diverged, divergence_time, integral, filtered_rate, signal)\n",
+            4,
+        )
+    )
+    namespace: dict[str, Any] = {"math": math}
+    exec(compile(source, f"<float loop {key}>", "exec"), namespace)  # noqa: S102
+    loop = _FLOAT_LOOPS[key] = namespace["run"]
+    return loop
+
+
 def _run_hover_floats(
     *,
     spec: tuple[int, np.ndarray, int, str | None],
@@ -787,139 +932,55 @@ def _run_hover_floats(
     hover plant, in plain Python floats with the law and the plant step written out.
 
     The pure-Python counterpart of the compiled kernel, used without numba: the same
-    operations as :func:`_run_single` (so the same numbers) at a quarter of its cost, since
-    no method is called and no tuple or dict is built per step.
+    operations as :func:`_run_single` (so the same numbers) at a fraction of its cost, since
+    no method is called, no tuple or dict is built per step, and the loop is specialised
+    (:func:`_float_loop`) to the law and to what is recorded and sampled when.
     """
     code, par, _, signal_name = spec
-    kp, ki, kd, dt, hover, filtered, tf, aw, aw_low, aw_high, tt = par.tolist()
-    z_refs, z_ref_dots, z_ref_ddots = references
-    isfinite, tanh = math.isfinite, math.tanh
-    z, z_dot = (float(v) for v in x0)
-    m, g = float(plant.mass), float(plant.g)
-    h = plant_step
-    half_h2 = 0.5 * h * h
-    low, high = limits if limits is not None else (-math.inf, math.inf)
-    limited = limits is not None
-    limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
-    ctrl_dt = plant_step * ctrl_ratio
-    # PID state: the integral, the filtered ė (None until primed); SMC: s.
-    integral = 0.0
-    filtered_rate = None
-    signal = 0.0
-    zs: list[float] = []
-    z_dots: list[float] = []
-    u1s: list[float] = []
-    commanded: list[float] = []
-    signals: list[float] = []
-    u1 = u1_cmd = 0.0
-    peak = -math.inf
-    variation = 0.0
-    at_limit = 0.0
-    diverged = False
-    divergence_time = math.nan
-    record_z, record_z_dot = zs.append, z_dots.append
-    record_u1, record_cmd, record_signal = u1s.append, commanded.append, signals.append
-    is_pid, is_smc = code == 1, code == 2
-    plain_pid = is_pid and not filtered and aw == 0.0
-    ki_dt = ki * dt  # (Ki·dt)·e, the order of PID.altitude_thrust
-    # Phases within the controller and record periods as counters (cheaper than k % n).
-    phase_c = phase_r = 0
-    j = 0
-    # Steps 0..n_steps-1 here; the final state (k = n_steps, never a controller sample) in
-    # the loop's else clause, so that the loop itself tests nothing about the end.
-    for k in range(n_steps):
-        if phase_c == 0:
-            z_d = z_refs[j]
-            if not (abs(z - z_d) <= bound and isfinite(z + z_dot)):
-                diverged, divergence_time = True, k * h
-                break
-            if plain_pid:  # the paper's PID: no filter, no anti-windup
-                error = z - z_d
-                integral = integral + ki_dt * error
-                u1_cmd = hover + kp * error + kd * (z_dot - z_ref_dots[j]) + integral
-                signal = integral
-            elif is_pid:  # PID, as PID.altitude_thrust
-                error = z - z_d
-                error_rate = z_dot - z_ref_dots[j]
-                if filtered:
-                    if filtered_rate is None:
-                        filtered_rate = error_rate
-                    filtered_rate = filtered_rate + dt / (tf + dt) * (error_rate - filtered_rate)
-                    error_rate = filtered_rate
-                new_integral = integral + ki * dt * error
-                u1_cmd = hover + kp * error + kd * error_rate + new_integral
-                if aw == 1.0:
-                    if (u1_cmd > aw_high and error > 0) or (u1_cmd < aw_low and error < 0):
-                        new_integral = integral
-                    u1_cmd = hover + kp * error + kd * error_rate + new_integral
-                elif aw == 2.0:
-                    saturated = min(max(u1_cmd, aw_low), aw_high)
-                    new_integral = new_integral + dt * (saturated - u1_cmd) / tt
-                integral = signal = new_integral
-            elif is_smc:  # SMC, as SMC.altitude_thrust on the level hover plant
-                # Its parameter slots (law_spec): Ka, Kb, c, switching (0 sgn, 1 sat,
-                # 2 tanh), boundary layer, m, g.
-                ka, kb, c, phi, mass_nominal, g_nominal = kp, ki, kd, hover, filtered, tf
-                error = z - z_d
-                error_rate = z_dot - z_ref_dots[j]
-                s = error_rate + c * error
-                if dt == 0.0:
-                    sw = (s > 0.0) * 1.0 - (s < 0.0) * 1.0
-                elif dt == 1.0:
-                    sw = min(max(s / phi, -1.0), 1.0)
-                else:
-                    sw = tanh(s / phi)
-                u1_cmd = (mass_nominal / 1.0) * (
-                    kb * s + ka * sw + c * error_rate + g_nominal - z_ref_ddots[j]
-                )
-                signal = s
-            else:
-                u1_cmd = kp
-            if k > 0:
-                previous = u1
-                if limited:
-                    u1 = low if u1_cmd < low else (high if u1_cmd > high else u1_cmd)
-                    if u1 - low <= limit_tolerance or high - u1 <= limit_tolerance:
-                        at_limit += ctrl_dt
-                else:
-                    u1 = u1_cmd
-                variation += abs(u1 - previous)
-            else:
-                u1 = low if u1_cmd < low else (high if u1_cmd > high else u1_cmd)
-                if limited and (u1 - low <= limit_tolerance or high - u1 <= limit_tolerance):
-                    at_limit += ctrl_dt
-            if u1 > peak:
-                peak = u1
-        elif phase_r == 0:
-            if not (abs(z - z_refs[j]) <= bound and isfinite(z + z_dot)):
-                diverged, divergence_time = True, k * h
-                break
-        if phase_r == 0:
-            record_z(z)
-            record_z_dot(z_dot)
-            record_cmd(u1_cmd)
-            record_signal(signal)
-            if limited:  # else the applied U1 is the commanded one
-                record_u1(u1)
-        acceleration = g - u1 / m
-        z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration
-        phase_c += 1
-        if phase_c == ctrl_ratio:
-            phase_c = 0
-            j += 1
-        phase_r += 1
-        if phase_r == rec_ratio:
-            phase_r = 0
+    values = par.tolist()
+    filtered, aw, switch = values[5], values[7], values[3]
+    if code == 1:
+        law = "pid-plain" if not filtered and aw == 0.0 else "pid"
     else:
-        if not (abs(z - z_refs[j]) <= bound and isfinite(z + z_dot)):
-            diverged, divergence_time = True, n_steps * h
-        elif phase_r == 0:
-            record_z(z)
-            record_z_dot(z_dot)
-            record_cmd(u1_cmd)
-            record_signal(signal)
-            if limited:
-                record_u1(u1)
+        law = "smc" if code == 2 else "constant"
+    limited = limits is not None
+    low, high = limits if limited else (-math.inf, math.inf)
+    loop = _float_loop(law, switch if code == 2 else -1.0, limited, ctrl_ratio == 1, rec_ratio == 1)
+    z_refs, z_ref_dots, z_ref_ddots = references
+    (
+        zs,
+        z_dots,
+        u1s,
+        commanded,
+        signals,
+        peak,
+        variation,
+        at_limit,
+        diverged,
+        divergence_time,
+        integral,
+        filtered_rate,
+        signal,
+    ) = loop(
+        *(float(v) for v in x0),
+        n_steps,
+        ctrl_ratio,
+        rec_ratio,
+        z_refs,
+        z_ref_dots,
+        z_ref_ddots,
+        values,
+        bound,
+        low,
+        high,
+        1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0),
+        plant_step * ctrl_ratio,
+        float(plant.mass),
+        float(plant.g),
+        plant_step,
+        math.isfinite,
+        math.tanh,
+    )
     n_rec = n_steps // rec_ratio + 1
     kept = len(zs)
     state = np.full((n_rec, 2), math.nan)

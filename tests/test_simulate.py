@@ -600,11 +600,12 @@ def test_batch_progress_reports_monotone_fractions_to_one():
     ],
 )
 @pytest.mark.parametrize("saturate", [False, True])
-def test_float_loop_is_the_generic_loop_exactly(make, saturate, monkeypatch):
+@pytest.mark.parametrize("record_step", [None, 0.002])
+def test_float_loop_is_the_generic_loop_exactly(make, saturate, record_step, monkeypatch):
     import quadanalysis.simulate as engine
 
     reference = Trapezoid(target=-5.0, rate=1.0, t_start=0.5, hold=1.0)
-    options = {"saturate": saturate, "jit": False, "record_step": 0.002}
+    options = {"saturate": saturate, "jit": False, "record_step": record_step}
     fast = simulate(make(), reference, 6.0, **options)
     monkeypatch.setattr(engine, "_FLOAT_LOOP", False)
     slow = simulate(make(), reference, 6.0, **options)
