@@ -97,6 +97,19 @@ def test_batches_of_off_nominal_vehicles_equal_the_python_engine(law):
     assert np.isnan(fast.state[4, -1]).all() and np.isfinite(fast.state[5]).all()
 
 
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_batches_on_every_preset_and_scenario_equal_the_python_engine(preset, scenario):
+    p = QuadParams.preset(preset)
+    reference, _ = SCENARIOS[scenario]
+    mass = p.m * np.array([0.8, 1.0, 1.2])
+    for law in ("pid", "smc-sgn", "smc-tanh"):
+        fast, slow = both(lambda law=law: LAWS[law](p), reference, 2.0,
+                          plant=HoverPlant(p, mass=mass), batch_size=3, record_step=0.005,
+                          saturate=law != "pid")  # fmt: skip
+        assert_equal_runs(fast, slow)
+
+
 def test_many_runs_use_threads_and_give_the_same_numbers():
     # Past the threading threshold the runs are shared among threads: same numbers.
     p = QuadParams.preset("os4")
