@@ -64,7 +64,7 @@ N_LAW_PARAMETERS = 11  # every law's parameter array is padded to this length
 # SMC parameter slots.
 S_KA, S_KB, S_C, S_SWITCH, S_PHI, S_M, S_G = range(7)
 _LANES = 8  # runs advanced side by side
-_BLOCK = 8  # runs per parallel work item
+_VECTOR_LANES = 16  # the same for the branch-free laws (vector instructions)
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 
 
@@ -586,6 +586,228 @@ def _hover_lockstep(
 
 
 @njit(**_JIT)
+def _hover_vector(
+    i_start,
+    i_stop,
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    rec_step,
+    refs,
+    mass,
+    g,
+    law,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """:func:`_hover_lockstep` for the laws without branches per run (the paper's PID, the
+    SMC, a held or constant U1): each run's state in small contiguous arrays and every step
+    written without a branch on the run, so that the compiler can put several runs in one
+    vector instruction. The same operations per run as :func:`_hover_range`; a run that
+    diverges is handled apart and then carried along masked."""
+    n = i_stop - i_start
+    z = np.empty(n)
+    z_dot = np.empty(n)
+    s0 = np.empty(n)
+    u1 = np.empty(n)
+    u1_cmd = np.empty(n)
+    sig = np.empty(n)
+    peak = np.empty(n)
+    variation = np.empty(n)
+    at_limit = np.empty(n)
+    m = np.empty(n)
+    live = np.empty(n, dtype=np.bool_)
+    for l in range(n):
+        i = i_start + l
+        z[l] = x[i, 0]
+        z_dot[l] = x[i, 1]
+        s0[l] = law_state[i, 0]
+        u1[l] = held[i, 0]
+        u1_cmd[l] = held[i, 1]
+        sig[l] = signal[i]
+        peak[l] = acc[i, 0]
+        variation[l] = acc[i, 1]
+        at_limit[l] = acc[i, 2]
+        m[l] = mass[i]
+        live[l] = not diverged[i]
+    half_h2 = 0.5 * h * h
+    ctrl_dt = h * ctrl_ratio
+    tail_start = metric_par[Q_TAIL_START]
+    has_signal = rec_sig.shape[0] > 0
+    kp, ki, kd, dt, hover = law_par[P_KP], law_par[P_KI], law_par[P_KD], law_par[P_DT], law_par[4]
+    ka, kb, c, switch, phi = law_par[S_KA], law_par[S_KB], law_par[S_C], law_par[3], law_par[4]
+    m_nominal, g_nominal, constant = law_par[S_M], law_par[S_G], law_par[0]
+    phase_c = k_start % ctrl_ratio
+    phase_r = k_start % rec_ratio
+    j = k_start // ctrl_ratio
+    r = k_start // rec_ratio
+    for k in range(k_start, k_stop):
+        t = k * h
+        recorded = phase_r == 0
+        control = (phase_c == 0 and k < n_steps) or k == 0
+        z_d = refs[j, 0]
+        z_d_dot = refs[j, 1]
+        z_d_ddot = refs[j, 2]
+        if control or recorded or k == n_steps:
+            fail = False
+            for l in range(n):
+                ok = (abs(z[l] - z_d) <= bound) & (z[l] - z[l] == 0.0)
+                fail |= live[l] & ~(ok & (z_dot[l] - z_dot[l] == 0.0))
+            if fail:  # rare: mark the runs, NaN their records, carry them along masked
+                for l in range(n):
+                    zl, zdl = z[l], z_dot[l]
+                    bad = not (abs(zl - z_d) <= bound and math.isfinite(zl) and math.isfinite(zdl))
+                    if live[l] and bad:
+                        live[l] = False
+                        i = i_start + l
+                        diverged[i] = True
+                        divergence_time[i] = t
+                        if rec_index[i] >= 0:
+                            _nan_records(
+                                rec_index[i], r, rec_x, rec_u, rec_cmd, rec_sig, has_signal
+                            )
+        if control:
+            if law == LAW_PID:
+                ki_dt = ki * dt
+                for l in range(n):
+                    error = z[l] - z_d
+                    integral = s0[l] + ki_dt * error
+                    s0[l] = integral
+                    u1_cmd[l] = hover + kp * error + kd * (z_dot[l] - z_d_dot) + integral
+                    sig[l] = integral
+            elif law == LAW_SMC:
+                for l in range(n):
+                    error = z[l] - z_d
+                    error_rate = z_dot[l] - z_d_dot
+                    s = error_rate + c * error
+                    if switch == 0.0:
+                        sw = (1.0 if s > 0.0 else 0.0) - (1.0 if s < 0.0 else 0.0)
+                    elif switch == 1.0:
+                        sw = s / phi
+                        sw = -1.0 if -1.0 > sw else sw
+                        sw = 1.0 if sw > 1.0 else sw
+                    else:
+                        sw = math.tanh(s / phi)
+                    u1_cmd[l] = (m_nominal / 1.0) * (
+                        kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot
+                    )
+                    s0[l] = s
+                    sig[l] = s
+            elif law == LAW_HELD:
+                for l in range(n):
+                    u1_cmd[l] = s0[l]
+                    sig[l] = 0.0
+            else:
+                for l in range(n):
+                    u1_cmd[l] = constant
+                    sig[l] = 0.0
+            first = k == 0
+            for l in range(n):
+                command = u1_cmd[l]
+                applied = low if command < low else (high if command > high else command)
+                alive = live[l]
+                p = peak[l]
+                new_peak = (
+                    math.nan if (applied != applied) | (p != p) else (applied if applied > p else p)
+                )
+                peak[l] = new_peak if alive else p
+                step_variation = 0.0 if first else abs(applied - u1[l])
+                variation[l] = variation[l] + step_variation if alive else variation[l]
+                hit = (applied - low <= limit_tolerance) | (high - applied <= limit_tolerance)
+                at_limit[l] = at_limit[l] + ctrl_dt if (alive & limited & hit) else at_limit[l]
+                u1[l] = applied
+        if recorded:
+            for l in range(n):
+                if live[l]:
+                    i = i_start + l
+                    row = rec_index[i]
+                    if row >= 0:
+                        rec_x[row, r, 0] = z[l]
+                        rec_x[row, r, 1] = z_dot[l]
+                        rec_u[row, r, 0] = u1[l]
+                        rec_u[row, r, 1] = 0.0
+                        rec_u[row, r, 2] = 0.0
+                        rec_u[row, r, 3] = 0.0
+                        rec_cmd[row, r] = u1_cmd[l]
+                        if has_signal:
+                            rec_sig[row, r] = sig[l]
+                    if metric_on:
+                        _metric_sample(
+                            met,
+                            i,
+                            metric_par,
+                            r,
+                            r * rec_step,
+                            (r - 1) * rec_step,
+                            z[l],
+                            z_fine[r],
+                            u1[l],
+                            r >= tail_start,
+                        )
+            r += 1
+        if k == n_steps:
+            break
+        for l in range(n):
+            acceleration = g - u1[l] / m[l]
+            z_new = z[l] + h * z_dot[l] + half_h2 * acceleration
+            z_dot[l] = z_dot[l] + h * acceleration
+            z[l] = z_new
+        phase_c += 1
+        if phase_c == ctrl_ratio:
+            phase_c = 0
+            j += 1
+        phase_r += 1
+        if phase_r == rec_ratio:
+            phase_r = 0
+    for l in range(n):
+        i = i_start + l
+        # A diverged run's figures were frozen at its divergence (masked above); its state
+        # is never read again.
+        acc[i, 0] = peak[l]
+        acc[i, 1] = variation[l]
+        acc[i, 2] = at_limit[l]
+        if not diverged[i]:
+            x[i, 0] = z[l]
+            x[i, 1] = z_dot[l]
+            law_state[i, 0] = s0[l]
+            held[i, 0] = u1[l]
+            held[i, 1] = u1_cmd[l]
+            signal[i] = sig[l]
+
+
+@njit(**_JIT)
+def _vector_law(law, law_par):
+    # The laws _hover_vector covers: all but the PID with a filter or an anti-windup.
+    if law == LAW_PID:
+        return law_par[P_FILTER] == 0.0 and law_par[P_AW] == 0.0
+    return True
+
+
+@njit(**_JIT)
 def hover_runs(
     k_start,
     k_stop,
@@ -670,45 +892,87 @@ def hover_runs(
         )
         return
     n_runs = x.shape[0]
-    for start in range(0, n_runs, _LANES):
-        _hover_lockstep(
-            start,
-            min(start + _LANES, n_runs),
-            k_start,
-            k_stop,
-            n_steps,
-            h,
-            ctrl_ratio,
-            rec_ratio,
-            rec_step,
-            refs,
-            mass,
-            g,
-            law,
-            law_par,
-            law_state,
-            x,
-            held,
-            acc,
-            signal,
-            diverged,
-            divergence_time,
-            limited,
-            low,
-            high,
-            limit_tolerance,
-            bound,
-            single,
-            rec_index,
-            rec_x,
-            rec_u,
-            rec_cmd,
-            rec_sig,
-            metric_on,
-            z_fine,
-            metric_par,
-            met,
-        )
+    vector = _vector_law(law, law_par)
+    lanes = _VECTOR_LANES if vector else _LANES
+    for start in range(0, n_runs, lanes):
+        if vector:
+            _hover_vector(
+                start,
+                min(start + lanes, n_runs),
+                k_start,
+                k_stop,
+                n_steps,
+                h,
+                ctrl_ratio,
+                rec_ratio,
+                rec_step,
+                refs,
+                mass,
+                g,
+                law,
+                law_par,
+                law_state,
+                x,
+                held,
+                acc,
+                signal,
+                diverged,
+                divergence_time,
+                limited,
+                low,
+                high,
+                limit_tolerance,
+                bound,
+                single,
+                rec_index,
+                rec_x,
+                rec_u,
+                rec_cmd,
+                rec_sig,
+                metric_on,
+                z_fine,
+                metric_par,
+                met,
+            )
+        else:
+            _hover_lockstep(
+                start,
+                min(start + lanes, n_runs),
+                k_start,
+                k_stop,
+                n_steps,
+                h,
+                ctrl_ratio,
+                rec_ratio,
+                rec_step,
+                refs,
+                mass,
+                g,
+                law,
+                law_par,
+                law_state,
+                x,
+                held,
+                acc,
+                signal,
+                diverged,
+                divergence_time,
+                limited,
+                low,
+                high,
+                limit_tolerance,
+                bound,
+                single,
+                rec_index,
+                rec_x,
+                rec_u,
+                rec_cmd,
+                rec_sig,
+                metric_on,
+                z_fine,
+                metric_par,
+                met,
+            )
 
 
 @njit(parallel=True, **_JIT)
@@ -751,11 +1015,55 @@ def hover_runs_parallel(
     """:func:`hover_runs` with the runs shared among threads (runs are independent, so the
     result does not depend on the number of threads)."""
     n_runs = x.shape[0]
-    n_blocks = (n_runs + _BLOCK - 1) // _BLOCK
+    vector = _vector_law(law, law_par)
+    lanes = _VECTOR_LANES if vector else _LANES
+    n_blocks = (n_runs + lanes - 1) // lanes
     for b in prange(n_blocks):
+        start = b * lanes
+        stop = min(start + lanes, n_runs)
+        if vector:
+            _hover_vector(
+                start,
+                stop,
+                k_start,
+                k_stop,
+                n_steps,
+                h,
+                ctrl_ratio,
+                rec_ratio,
+                rec_step,
+                refs,
+                mass,
+                g,
+                law,
+                law_par,
+                law_state,
+                x,
+                held,
+                acc,
+                signal,
+                diverged,
+                divergence_time,
+                limited,
+                low,
+                high,
+                limit_tolerance,
+                bound,
+                single,
+                rec_index,
+                rec_x,
+                rec_u,
+                rec_cmd,
+                rec_sig,
+                metric_on,
+                z_fine,
+                metric_par,
+                met,
+            )
+            continue
         _hover_lockstep(
-            b * _BLOCK,
-            min((b + 1) * _BLOCK, n_runs),
+            start,
+            stop,
             k_start,
             k_stop,
             n_steps,
