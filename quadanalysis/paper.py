@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from quadanalysis.formatting import format_number
 from quadanalysis.table1 import paper_results_dir
 
 __all__ = [
@@ -558,17 +559,15 @@ def _compare(left: float | bool, op: str, right: float | bool, expression: str) 
 
 
 def _fmt(value: Any) -> str:
-    """3 significant figures (``2.35e4``, ``0.00249``, ``9.63``); booleans as true/false."""
+    """A literal or measured value in a criterion's phrase: booleans as the criteria language
+    writes them (true/false), numbers through the package's one formatter (3 significant
+    digits, ascii: the phrase reads like the expression it renders)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, list):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
-    if isinstance(value, float):
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        text = f"{value:.3g}"
-        mantissa, _, exponent = text.partition("e")
-        return f"{mantissa}e{int(exponent)}" if exponent else text
+    if isinstance(value, int | float):
+        return format_number(value, 3, style="ascii")
     return str(value)
 
 

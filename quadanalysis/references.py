@@ -30,6 +30,8 @@ from typing import Any, ClassVar, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from quadanalysis.formatting import format_number
+
 __all__ = [
     "REFERENCE_TYPES",
     "Constant",
@@ -57,7 +59,8 @@ def _invalid(name: str, value: object, allowed: str) -> ReferenceConfigError:
 
 
 def _fmt(x: float) -> str:
-    return f"{x:g}"
+    # a description is one line of plain text: the package's formatter, ascii, 6 digits
+    return format_number(x, 6, style="ascii")
 
 
 class Reference(ABC):

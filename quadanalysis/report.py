@@ -23,8 +23,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from quadanalysis import formatting
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.figures.study_figures import (
     FIGURE_MANIFEST,
@@ -134,6 +133,9 @@ FIGURE_FILE_KINDS: tuple[str, ...] = ("svg", "png")
 def format_number(value: Any, digits: int = 4) -> str:
     """Stable text for a number: ``digits`` significant digits; None, NaN → "—".
 
+    The package's one formatter, :func:`quadanalysis.formatting.format_number`, in its
+    unicode style.
+
     Parameters
     ----------
     value : float, int, bool, None or str
@@ -145,23 +147,7 @@ def format_number(value: Any, digits: int = 4) -> str:
     str
         ``True``/``False`` → "yes"/"no", integers exactly, ±inf → "∞"/"−∞", strings unchanged.
     """
-    if value is None:
-        return "—"
-    if isinstance(value, bool | np.bool_):
-        return "yes" if value else "no"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        value = float(value)
-        if math.isnan(value):
-            return "—"
-        if math.isinf(value):
-            return "∞" if value > 0 else "−∞"
-        if value == 0.0:
-            return "0"
-        text = format(value, f".{digits}g")
-        return text.replace("-", "−") if text.startswith("-") else text
-    return str(value)
+    return formatting.format_number(value, digits)
 
 
 _COMPLEX_HINTS = ("pole", "zero", "eigenvalue", "root")
@@ -185,23 +171,7 @@ def value_text(value: Any, key: str = "") -> str:
     if isinstance(value, list | tuple):
         complex_hint = any(h in str(key).lower() for h in _COMPLEX_HINTS)
         if complex_hint and value and all(_is_pair(x) for x in value):
-            parts, skip = [], False
-            for index, (re_part, im_part) in enumerate(value):
-                if skip:
-                    skip = False
-                    continue
-                if im_part in (0, 0.0, None):
-                    parts.append(format_number(re_part))
-                    continue
-                following = value[index + 1] if index + 1 < len(value) else None
-                if following is not None and math.isclose(following[0], re_part) and \
-                        math.isclose(following[1], -im_part):  # fmt: skip
-                    parts.append(f"{format_number(re_part)} ± {format_number(abs(im_part))}j")
-                    skip = True
-                else:
-                    sign = "+" if im_part >= 0 else "−"
-                    parts.append(f"{format_number(re_part)} {sign} {format_number(abs(im_part))}j")
-            return ", ".join(parts)
+            return formatting.format_complex_pairs(value)
         if len(value) > _LONG_LIST and all(_is_number(x) or x is None for x in value):
             finite = [float(x) for x in value if _is_number(x) and math.isfinite(float(x))]
             span = (f" from {format_number(min(finite))} to {format_number(max(finite))}"

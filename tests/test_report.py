@@ -424,7 +424,7 @@ def test_format_number():
     assert format_number(18.0) == "18"
     assert format_number(80) == "80"
     assert format_number(-0.0024904605) == "−0.00249"
-    assert format_number(1.3807e-9) == "1.381e-09"
+    assert format_number(1.3807e-9) == "1.381e-9"  # one formatter: compact exponent
     assert format_number(True) == "yes"
     assert format_number(float("inf")) == "∞"
 
