@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["QuadParams", "PRESETS", "PARAMETER_SOURCES"]
+__all__ = ["QuadParams", "PRESETS", "PRESET_SOURCES", "PARAMETER_SOURCES"]
 
 #: Where each parameter value of the default (OS4) set comes from. "paper" means the paper itself.
 PARAMETER_SOURCES: dict[str, str] = {
@@ -227,4 +227,11 @@ PRESETS: dict[str, dict[str, float]] = {
         "b": 2.98e-6,
         "d": 1.14e-7,
     },
+}
+
+#: Where each preset's values come from (``quadanalysis list presets``).
+PRESET_SOURCES: dict[str, str] = {
+    "os4": "Bouabdallah & Siegwart, Full control of a quadrotor, IROS 2007 (OS4)",
+    "os4-ii": "Bouabdallah, PhD thesis, EPFL 2007 (OS4 II; rotor constants kept from OS4)",
+    "luukkonen-2011": "Luukkonen, Modelling and control of quadcopter, Aalto University 2011",
 }

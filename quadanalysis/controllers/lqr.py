@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import control
@@ -726,6 +726,10 @@ def _python_control_margins(
     return out
 
 
+def _setting(unit: str, help: str, allowed: str) -> dict[str, str]:
+    return {"unit": unit, "help": help, "allowed": allowed}
+
+
 @dataclass(frozen=True)
 class LQRSettings:
     """``[lqr]``: weights and sample time of the LQR baseline (see :class:`LQR`).
@@ -749,14 +753,36 @@ class LQRSettings:
     min_tilt_cosine : float
     """
 
-    q_z: float = 50.0
-    q_z_dot: float = 10.0
-    q_integral: float = 40.0
-    r: float = 1.0
-    dt: float = 0.01
-    feedforward: bool = True
-    tilt_compensation: bool = True
-    min_tilt_cosine: float = 0.1
+    # The metadata (unit, one-line help, allowed values) feeds the config reference; the
+    # constructor holds the rules, and a test probes them at the edges of ``allowed``.
+    q_z: float = field(
+        default=50.0, metadata=_setting("1/m^2", "weight on the altitude error", "> 0")
+    )
+    q_z_dot: float = field(
+        default=10.0, metadata=_setting("s^2/m^2", "weight on the error rate", ">= 0")
+    )
+    q_integral: float = field(
+        default=40.0, metadata=_setting("1/(m^2 s^2)", "weight on the error sum", "> 0")
+    )
+    r: float = field(
+        default=1.0, metadata=_setting("1/N^2", "weight on the thrust deviation", "> 0")
+    )
+    dt: float = field(
+        default=0.01,
+        metadata=_setting("s", "sample time", "> 0, a whole multiple of [simulation] plant_step"),
+    )
+    feedforward: bool = field(
+        default=True,
+        metadata=_setting("", "add the reference feed-forward m z_d''", "true or false"),
+    )
+    tilt_compensation: bool = field(
+        default=True,
+        metadata=_setting("", "divide U1 by cos(phi) cos(theta)", "true or false"),
+    )
+    min_tilt_cosine: float = field(
+        default=0.1,
+        metadata=_setting("1", "smallest cos(phi) cos(theta) divided by", "in (0, 1)"),
+    )
 
 
 def lqr_evidence(runner: Any, name: str = "lqr") -> LQRStability:

@@ -3,7 +3,11 @@
 
 Each field is a keyword of the controller's constructor; values are checked by building the
 controller (its constructor holds the rules), once, when the settings are loaded. ``None``
-means the constructor's own default.
+means the constructor's own default (the key is left out of the file).
+
+Each field's metadata gives its ``unit``, a one-line ``help`` and the ``allowed`` values, for the
+config reference and ``quadanalysis list config``; a test probes the loader with values at the
+edges of ``allowed``, so the text and the rules cannot drift apart.
 """
 
 from __future__ import annotations
@@ -15,8 +19,18 @@ from quadanalysis.table1 import table1_defaults
 __all__ = ["PIDSettings", "MPCSettings", "SMCSettings"]
 
 
-def _table1(controller: str, key: str):
-    return field(default_factory=lambda: table1_defaults(controller)[key])
+def _meta(unit: str, help: str, allowed: str) -> dict[str, str]:
+    return {"unit": unit, "help": help, "allowed": allowed}
+
+
+def _table1(controller: str, key: str, unit: str, help: str, allowed: str):
+    return field(
+        default_factory=lambda: table1_defaults(controller)[key],
+        metadata=_meta(unit, help + " (Table 1)", allowed),
+    )
+
+
+_SAMPLE_TIME = "> 0, a whole multiple of [simulation] plant_step"
 
 
 @dataclass(frozen=True)
@@ -36,13 +50,26 @@ class PIDSettings:
         Back-calculation time constant, s.
     """
 
-    Kp: float = _table1("pid", "Kp")
-    Ki: float = _table1("pid", "Ki")
-    Kd: float = _table1("pid", "Kd")
-    dt: float = 1e-3
-    derivative_filter: float | None = None
-    anti_windup: str | None = None
-    tracking_time: float | None = None
+    Kp: float = _table1("pid", "Kp", "N/m", "proportional gain", ">= 0")
+    Ki: float = _table1("pid", "Ki", "N/(m s)", "integral gain", ">= 0")
+    Kd: float = _table1("pid", "Kd", "N s/m", "derivative gain", ">= 0")
+    dt: float = field(default=1e-3, metadata=_meta("s", "sample time", _SAMPLE_TIME))
+    derivative_filter: float | None = field(
+        default=None,
+        metadata=_meta("s", "low-pass time constant on the error rate (unset: none)", "> 0"),
+    )
+    anti_windup: str | None = field(
+        default=None,
+        metadata=_meta(
+            "",
+            "integrator anti-windup (unset: none, as the paper)",
+            'one of "clamping", "back-calculation"',
+        ),
+    )
+    tracking_time: float | None = field(
+        default=None,
+        metadata=_meta("s", "back-calculation time constant (unset: sqrt(Kd/Ki))", "> 0"),
+    )
 
 
 @dataclass(frozen=True)
@@ -69,15 +96,39 @@ class MPCSettings:
     solver : {"osqp", "closed-form"}
     """
 
-    Np: int = _table1("mpc", "Np")
-    Nc: int = _table1("mpc", "Nc")
-    r_w: float = _table1("mpc", "r_w")
-    dt: float | str = 0.05
-    alpha: float = 1.0
-    du_max: float | None = None
-    preview: bool = False
-    constrain_thrust: bool | None = None
-    solver: str = "osqp"
+    Np: int = _table1("mpc", "Np", "samples", "prediction horizon N_p", "an integer >= Nc")
+    Nc: int = _table1("mpc", "Nc", "samples", "control horizon N_c", "an integer >= 1")
+    r_w: float = _table1("mpc", "r_w", "m^2/N^2", "move weight on (dU1)^2", "> 0")
+    dt: float | str = field(
+        default=0.05,
+        metadata=_meta(
+            "s",
+            'sample time; "paper": the dt whose Hessian condition number is 2.04e4',
+            _SAMPLE_TIME + '; or "paper"',
+        ),
+    )
+    alpha: float = field(
+        default=1.0, metadata=_meta("1", "exponential weighting (1: none)", ">= 1")
+    )
+    du_max: float | None = field(
+        default=None, metadata=_meta("N", "bound on |dU1| per sample (unset: none)", "> 0")
+    )
+    preview: bool = field(
+        default=False,
+        metadata=_meta("", "use the future reference over the horizon", "true or false"),
+    )
+    constrain_thrust: bool | None = field(
+        default=None,
+        metadata=_meta(
+            "",
+            "thrust bounds in the QP (unset: follow the run's thrust limits)",
+            "true or false",
+        ),
+    )
+    solver: str = field(
+        default="osqp",
+        metadata=_meta("", "QP solver of each move", 'one of "osqp", "closed-form"'),
+    )
 
 
 @dataclass(frozen=True)
@@ -99,11 +150,25 @@ class SMCSettings:
     tilt_guard : str
     """
 
-    Ka: float = _table1("smc", "Ka")
-    Kb: float = _table1("smc", "Kb")
-    c: float = _table1("smc", "c")
-    switching: str = "sgn"
-    boundary_layer: float = 0.1
-    dt: float = 1e-3
-    min_tilt_cosine: float = 0.1
-    tilt_guard: str = "clamp"
+    Ka: float = _table1("smc", "Ka", "m/s^2", "switching gain", "> 0")
+    Kb: float = _table1("smc", "Kb", "1/s", "proportional reaching gain", ">= 0")
+    c: float = _table1("smc", "c", "1/s", "sliding-surface slope", "> 0")
+    switching: str = field(
+        default="sgn",
+        metadata=_meta("", "switching function (sgn: the paper's)", 'one of "sgn", "sat", "tanh"'),
+    )
+    boundary_layer: float = field(
+        default=0.1, metadata=_meta("m/s", "boundary-layer width phi of sat and tanh", "> 0")
+    )
+    dt: float = field(default=1e-3, metadata=_meta("s", "sample time", _SAMPLE_TIME))
+    min_tilt_cosine: float = field(
+        default=0.1, metadata=_meta("1", "smallest cos(phi) cos(theta) divided by", "in (0, 1)")
+    )
+    tilt_guard: str = field(
+        default="clamp",
+        metadata=_meta(
+            "",
+            "below min_tilt_cosine: clamp the divisor, or stop with an error",
+            'one of "clamp", "error"',
+        ),
+    )

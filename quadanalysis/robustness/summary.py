@@ -316,114 +316,12 @@ def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _fmt(value: Any, digits: int = 3) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return "beyond"
-        return f"{value:.{digits}g}"
-    return str(value)
-
-
 def format_campaign(campaign: dict[str, Any]) -> str:
-    """A readable text table of a campaign (the CLI's default output)."""
-    lines: list[str] = []
-    summary = campaign["summary"]
-    names = [n for n in CONTROLLER_NAMES if n in summary]
-    lines.append(
-        f"Monte-Carlo robustness campaign: {campaign['samples']} draws per controller, "
-        f"seed {campaign['seed']}"
-    )
-    lines.append("")
-    header = f"{'metric':<32}" + "".join(f"{n:>24}" for n in names)
-    lines.append(header)
-    lines.append("-" * len(header))
-    for key in ("success_rate", "diverged_rate", "within_overshoot_rate"):
-        lines.append(f"{key:<32}" + "".join(f"{_fmt(summary[n][key]):>24}" for n in names))
-    for key in (
-        "settling_time",
-        "overshoot_pct",
-        "rmse",
-        "peak_thrust",
-        "time_at_limit",
-        "control_total_variation",
-    ):
-        unit = summary[names[0]][key]["unit"]
-        label = f"{key} [{unit}] p50 (p5-p95)"
-        cells = []
-        for n in names:
-            d = summary[n][key]
-            cells.append(f"{_fmt(d['median'])} ({_fmt(d['p5'])}-{_fmt(d['p95'])})")
-        lines.append(f"{label:<32}" + "".join(f"{c:>24}" for c in cells))
-    if "sweeps" in campaign:
-        lines.append("")
-        lines.append("Sweeps: first failure (value: criterion), nearest to nominal")
-        for sweep, table in campaign["sweeps"].items():
-            unit = f" [{table['unit']}]" if table["unit"] else ""
-            cells = []
-            for n in names:
-                entry = table.get(n)
-                if entry is None:
-                    cells.append("-")
-                    continue
-                keys = (
-                    ("first_failure_below", "first_failure_above")
-                    if sweep == "mass"
-                    else ("first_failure",)
-                )
-                parts = []
-                for key in keys:
-                    ff = entry[key]
-                    parts.append("none" if ff is None else f"{ff['value']:.3g}: {ff['criterion']}")
-                cells.append(" / ".join(parts))
-            lines.append(f"  {sweep + unit}")
-            for n, cell in zip(names, cells, strict=True):
-                lines.append(f"    {n:<5} {cell}")
-        for sweep in ("mass", "motor_lag"):
-            stab = campaign["sweeps"].get(sweep, {}).get("pid", {}).get("stability")
-            if stab:
-                lines.append(
-                    f"  PID {sweep} stability: analytic {_fmt(stab['analytic'], 4)} "
-                    f"{stab['unit']}, sampled-loop {_fmt(stab['discrete'], 4)}, simulated first "
-                    f"unstable {_fmt(stab['first_unstable'], 4)} "
-                    f"(grid step {_fmt(stab['grid_spacing'], 3)})"
-                )
-    if "coupled" in campaign:
-        coupled = campaign["coupled"]
-        lines.append("")
-        lines.append("Coupled 6-DOF: altitude loss max(z - z_d) [mm] (minus the level run's)")
-        lines.append(f"{'case':<32}" + "".join(f"{n:>24}" for n in names))
-        for case in coupled["cases"]:
-            cells = [
-                f"{_fmt(1e3 * coupled[n][case]['altitude_loss'])} "
-                f"({_fmt(1e3 * coupled[n][case]['tilt_induced_loss'])})"
-                for n in names
-            ]
-            lines.append(f"{case:<32}" + "".join(f"{c:>24}" for c in cells))
-    verdict = campaign["verdict"]
-    lines.append("")
-    lines.append(f"Verdict: SMC is the most robust: {_fmt(verdict['smc_most_robust'])}")
-    if verdict["smc_beaten_on"]:
-        lines.append("  SMC beaten on: " + "; ".join(verdict["smc_beaten_on"]))
-    cost = verdict["cost"]
-    lines.append(
-        "  cost (median): chattering Sum|dU1| "
-        + ", ".join(f"{n} {_fmt(cost[n]['control_total_variation_median'])} N" for n in names)
-    )
-    lines.append(
-        "  time at a thrust limit "
-        + ", ".join(f"{n} {_fmt(cost[n]['time_at_limit_median'])} s" for n in names)
-    )
-    timings = campaign.get("timings", {})
-    if timings:
-        lines.append("")
-        lines.append(
-            "Timings [s]: "
-            + ", ".join(f"{k} {_fmt(v)}" for k, v in timings.items() if isinstance(v, float))
-        )
-    return "\n".join(lines)
+    """A readable text table of a campaign (the CLI's default output).
+
+    The table is written by the command line's formatting
+    (:func:`quadanalysis.cli_format.format_campaign_table`); this name still works.
+    """
+    from quadanalysis.cli_format import format_campaign_table
+
+    return format_campaign_table(campaign)

@@ -58,6 +58,11 @@ __all__ = [
 ]
 
 
+def _setting(unit: str, help: str, allowed: str) -> dict[str, str]:
+    """Field metadata read by the config reference (:mod:`quadanalysis.settings.reference`)."""
+    return {"unit": unit, "help": help, "allowed": allowed}
+
+
 @dataclass(frozen=True, eq=False)  # compared as a mapping, as the older dict was
 class SimulationSettings(Mapping):
     """``[simulation]``: engine settings.
@@ -75,9 +80,21 @@ class SimulationSettings(Mapping):
         Clamp 0 ≤ U1 ≤ U1_max (the paper's figures run without).
     """
 
-    plant_step: float = 1e-3
-    divergence_bound: float = 100.0
-    saturate: bool = False
+    plant_step: float = field(
+        default=1e-3, metadata=_setting("s", "RK4 step of the plant", "a finite number > 0")
+    )
+    divergence_bound: float = field(
+        default=100.0,
+        metadata=_setting(
+            "m", "|z - z_d| beyond which a run is diverged (inf: only a non-finite state)", "> 0"
+        ),
+    )
+    saturate: bool = field(
+        default=False,
+        metadata=_setting(
+            "", "clamp 0 <= U1 <= U1_max (the paper's figures run without)", "true or false"
+        ),
+    )
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._keys():
@@ -109,7 +126,12 @@ class ReportSettings:
         Include the robustness study (the slowest part of the build).
     """
 
-    robustness: bool = True
+    robustness: bool = field(
+        default=True,
+        metadata=_setting(
+            "", "include the robustness study (the slowest part of the build)", "true or false"
+        ),
+    )
 
 
 def _default_controllers() -> dict[str, Any]:

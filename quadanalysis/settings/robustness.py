@@ -69,45 +69,213 @@ EFFECTS: tuple[str, ...] = (
 )
 
 
+def _setting(unit: str, help: str, allowed: str) -> dict[str, str]:
+    """Field metadata read by the config reference (:mod:`quadanalysis.settings.reference`)."""
+    return {"unit": unit, "help": help, "allowed": allowed}
+
+
 @dataclass(frozen=True)
 class RobustnessSettings:
     """Validated ``[robustness]`` settings (module docstring for the meaning and units)."""
 
-    samples: int = 1000
-    report_samples: int = 200
-    seed: int = 20240607
-    effects: tuple[str, ...] = EFFECTS
-    mass_range: tuple[float, float] = (-0.3, 0.3)
-    thrust_factor_range: tuple[float, float] = (-0.1, 0.1)
-    disturbance_force: tuple[float, float] = (-1.0, 1.0)
-    gust_amplitude: tuple[float, float] = (-2.0, 2.0)
-    gust_start: float = 5.0
-    gust_period: float = 1.0
-    motor_lag: tuple[float, float] = (0.0, 0.05)
-    noise_z: float = 0.01
-    noise_z_dot: float = 0.05
-    delay_samples: int = 0
-    sample_time: float | None = None
-    saturate: bool = True
-    settle_band: float = 0.02
-    overshoot_limit_pct: float = 20.0
-    duration: float = 20.0
-    step_height: float = 1.0
-    record_step: float = 0.01
-    sweep_points: int = 16
-    mass_sweep: tuple[float, float] = (-0.5, 1.0)
-    disturbance_sweep: tuple[float, float] = (0.0, 7.5)
-    motor_lag_sweep: tuple[float, float] = (0.0, 0.3)
-    noise_sweep: tuple[float, float] = (0.0, 15.0)
-    stability_check: bool = True
-    coupled_tilts_deg: tuple[float, ...] = (10.0, 20.0, 30.0)
-    coupled_duration: float = 5.0
-    torque_disturbance: float = 0.5
-    torque_start: float = 1.0
-    torque_duration: float = 0.1
-    attitude_natural_frequency: float = 10.0
-    attitude_damping: float = 0.7
-    extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    samples: int = field(
+        default=1000,
+        metadata=_setting(
+            "draws",
+            "Monte-Carlo draws per controller for quadanalysis robustness",
+            "an integer >= 1",
+        ),
+    )
+    report_samples: int = field(
+        default=200,
+        metadata=_setting(
+            "draws", "Monte-Carlo draws per controller in the report", "an integer >= 1"
+        ),
+    )
+    seed: int = field(
+        default=20240607,
+        metadata=_setting("", "seed of numpy.random.default_rng", "an integer >= 0"),
+    )
+    effects: tuple[str, ...] = field(
+        default=EFFECTS,
+        metadata=_setting(
+            "",
+            "effects switched on",
+            "a list of " + ", ".join(f'"{effect}"' for effect in EFFECTS),
+        ),
+    )
+    mass_range: tuple[float, float] = field(
+        default=(-0.3, 0.3),
+        metadata=_setting(
+            "1",
+            "actual mass m (1 + delta), delta uniform in the range",
+            "[low, high] with low <= high (or one number); both ends > -1",
+        ),
+    )
+    thrust_factor_range: tuple[float, float] = field(
+        default=(-0.1, 0.1),
+        metadata=_setting(
+            "1",
+            "thrust factor b_true/b = 1 + delta, delta uniform in the range",
+            "[low, high] with low <= high (or one number); both ends > -1",
+        ),
+    )
+    disturbance_force: tuple[float, float] = field(
+        default=(-1.0, 1.0),
+        metadata=_setting(
+            "N",
+            "constant vertical force, uniform (positive down)",
+            "[low, high] with low <= high (or one number)",
+        ),
+    )
+    gust_amplitude: tuple[float, float] = field(
+        default=(-2.0, 2.0),
+        metadata=_setting(
+            "N",
+            "peak of a (1 - cos) gust force, uniform",
+            "[low, high] with low <= high (or one number)",
+        ),
+    )
+    gust_start: float = field(
+        default=5.0,
+        metadata=_setting("s", "gust onset", "a finite number >= 0"),
+    )
+    gust_period: float = field(
+        default=1.0,
+        metadata=_setting("s", "gust duration", "a finite number > 0"),
+    )
+    motor_lag: tuple[float, float] = field(
+        default=(0.0, 0.05),
+        metadata=_setting(
+            "s",
+            "first-order motor time constant, uniform",
+            "[low, high] with low <= high (or one number); both ends >= 0",
+        ),
+    )
+    noise_z: float = field(
+        default=0.01,
+        metadata=_setting("m", "std of the white measurement noise on z", "a finite number >= 0"),
+    )
+    noise_z_dot: float = field(
+        default=0.05,
+        metadata=_setting("m/s", "std of the measurement noise on z_dot", "a finite number >= 0"),
+    )
+    delay_samples: int = field(
+        default=0,
+        metadata=_setting(
+            "samples", "controller output applied this many samples late", "an integer >= 0"
+        ),
+    )
+    sample_time: float | None = field(
+        default=None,
+        metadata=_setting(
+            "s",
+            "PID, SMC and LQR sample time (unset: their own; the MPC keeps its design dt)",
+            "a finite number > 0, a whole multiple of [simulation] plant_step",
+        ),
+    )
+    saturate: bool = field(
+        default=True,
+        metadata=_setting(
+            "", "clamp 0 <= U1 <= U1_max (the nominal vehicle's limit)", "true or false"
+        ),
+    )
+    settle_band: float = field(
+        default=0.02,
+        metadata=_setting("1", "settling band, fraction of the step", "in (0, 1)"),
+    )
+    overshoot_limit_pct: float = field(
+        default=20.0,
+        metadata=_setting("%", "largest overshoot of a successful draw", "a finite number >= 0"),
+    )
+    duration: float = field(
+        default=20.0,
+        metadata=_setting("s", "length of each run", "a finite number > 0"),
+    )
+    step_height: float = field(
+        default=1.0,
+        metadata=_setting("m", "climb of the step", "a finite number > 0"),
+    )
+    record_step: float = field(
+        default=0.01,
+        metadata=_setting("s", "record interval of the runs", "a finite number > 0"),
+    )
+    sweep_points: int = field(
+        default=16,
+        metadata=_setting("points", "values per one-parameter sweep", "an integer >= 2"),
+    )
+    mass_sweep: tuple[float, float] = field(
+        default=(-0.5, 1.0),
+        metadata=_setting(
+            "1",
+            "mass deviation m'/m - 1 swept",
+            "[low, high] with low <= high (or one number); both ends > -1",
+        ),
+    )
+    disturbance_sweep: tuple[float, float] = field(
+        default=(0.0, 7.5),
+        metadata=_setting(
+            "N", "constant force swept", "[low, high] with low <= high (or one number)"
+        ),
+    )
+    motor_lag_sweep: tuple[float, float] = field(
+        default=(0.0, 0.3),
+        metadata=_setting(
+            "s",
+            "motor time constant swept",
+            "[low, high] with low <= high (or one number); both ends >= 0",
+        ),
+    )
+    noise_sweep: tuple[float, float] = field(
+        default=(0.0, 15.0),
+        metadata=_setting(
+            "1",
+            "factor on (noise_z, noise_z_dot) swept",
+            "[low, high] with low <= high (or one number); both ends >= 0",
+        ),
+    )
+    stability_check: bool = field(
+        default=True,
+        metadata=_setting("", "run the PID stability-bound sweeps", "true or false"),
+    )
+    coupled_tilts_deg: tuple[float, ...] = field(
+        default=(10.0, 20.0, 30.0),
+        metadata=_setting(
+            "deg",
+            "initial roll angles of the coupled 6-DOF runs",
+            "a non-empty list of angles in [0, 80)",
+        ),
+    )
+    coupled_duration: float = field(
+        default=5.0,
+        metadata=_setting("s", "length of each coupled run", "a finite number > 0"),
+    )
+    torque_disturbance: float = field(
+        default=0.5,
+        metadata=_setting("N m", "roll-torque pulse of the coupled runs", "a finite number"),
+    )
+    torque_start: float = field(
+        default=1.0,
+        metadata=_setting("s", "start of the torque pulse", "a finite number >= 0"),
+    )
+    torque_duration: float = field(
+        default=0.1,
+        metadata=_setting("s", "length of the torque pulse", "a finite number > 0"),
+    )
+    attitude_natural_frequency: float = field(
+        default=10.0,
+        metadata=_setting(
+            "rad/s", "natural frequency of the attitude loops", "a finite number > 0"
+        ),
+    )
+    attitude_damping: float = field(
+        default=0.7,
+        metadata=_setting("1", "damping ratio of the attitude loops", "a finite number >= 0"),
+    )
+    # not a config key: what a caller attaches to the settings
+    extra: dict[str, Any] = field(
+        default_factory=dict, compare=False, repr=False, metadata={"config": False}
+    )
 
     def enabled(self, effect: str) -> bool:
         """Whether ``effect`` (one of :data:`EFFECTS`) is switched on."""
