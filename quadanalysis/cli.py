@@ -1,8 +1,20 @@
 """The ``quadanalysis`` command.
 
-Sub-commands: ``simulate``, ``report``, ``stability``, ``robustness``. Bad input (a flag, a
-config key or value, a controller parameter) gives one line on stderr naming the field, the
-value and what is allowed, and exit status 2, with nothing written.
+Sub-commands: ``simulate``, ``report``, ``stability``, ``robustness`` and ``list``;
+``quadanalysis --version``. Each option's help states its meaning, unit, allowed values and
+default, taken from the registry, the scenarios and the settings' field metadata, the same
+sources the checks use. Bad input (a flag, a config key or value, a controller parameter, a
+flag that does not apply to the chosen controller, an option given twice) gives one line on
+stderr naming the field, the value and what is allowed, and exit status 2, with nothing
+written.
+
+Examples
+--------
+>>> main(["simulate", "--controller", "pid", "--thrust", "5"])
+2
+>>> args = build_parser().parse_args(["simulate", "--controller", "smc", "--duration", "5"])
+>>> args.controller, args.duration, args.scenario
+('smc', 5.0, None)
 """
 
 from __future__ import annotations
@@ -13,7 +25,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "EXAMPLES", "LISTINGS"]
 
 EXIT_USAGE = 2
 
@@ -27,83 +39,432 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+# ------------------------------------------------------------------------------ value checks
+class _Check:
+    """An option's value check: its ``allowed`` text is what the help prints and what the error
+    line says, so the two cannot disagree."""
+
+    def __init__(self, allowed: str, convert: Callable[[str], Any], name: str) -> None:
+        self.allowed = allowed
+        self._convert = convert
+        self.__name__ = name  # argparse names the type in some messages
+
+    def __call__(self, text: str) -> Any:
+        try:
+            return self._convert(text)
+        except (ValueError, TypeError):
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is invalid: must be {self.allowed}"
+            ) from None
+
+
+def _finite(text: str, *, positive: bool) -> float:
+    value = float(text)
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise ValueError(text)
     return value
 
 
-def _finite_float(text: str) -> float:
+_POSITIVE_NUMBER = _Check(
+    "a finite number > 0", lambda text: _finite(text, positive=True), "positive number"
+)
+_FINITE_NUMBER = _Check("a finite number", lambda text: _finite(text, positive=False), "number")
+
+
+def _setting_check(section: str, key: str) -> _Check:
+    """The check of a flag that sets config key ``[section] key``: the value is read as TOML and
+    validated by the config's own rules, and ``allowed`` is that key's metadata."""
+    from quadanalysis.settings.reference import config_keys
+
+    (entry,) = [k for k in config_keys(section) if k.key == key]
+
+    def convert(text: str) -> Any:
+        import tomllib
+
+        from quadanalysis.settings import ConfigError, parse_settings
+
+        try:
+            value = tomllib.loads(f"value = {text}")["value"]
+        except tomllib.TOMLDecodeError:
+            raise ValueError(text) from None
+        try:
+            parse_settings(f"[{section}]\n{key} = {text}\n")
+        except ConfigError:
+            raise ValueError(text) from None
+        return value
+
+    return _Check(entry.allowed, convert, f"[{section}] {key}")
+
+
+def _setting(section: str, key: str) -> Any:
+    """The config reference entry of ``[section] key`` (help text, unit, default)."""
+    from quadanalysis.settings.reference import config_keys
+
+    (entry,) = [k for k in config_keys(section) if k.key == key]
+    return entry
+
+
+class _Once(argparse.Action):
+    """Store an option's value, refusing the option a second time: argparse would otherwise
+    keep the last value and drop the first without a word."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:  # type: ignore[override]
+        seen = vars(namespace).setdefault("_given_once", {})
+        if self.dest in seen and seen[self.dest] != values:
+            raise argparse.ArgumentError(
+                self, f"given twice ({seen[self.dest]!r} and {values!r}); give it once"
+            )
+        seen[self.dest] = values
+        setattr(namespace, self.dest, values)
+
+
+# ------------------------------------------------------------------------------------ parser
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Option help wrapped at the terminal's width; description and examples (the epilog)
+    kept as written."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, max_help_position=28)
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        lines = textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+        # A wrapped line starting with "-" would read as a new option: pull a word down to it.
+        for i in range(1, len(lines)):
+            if lines[i].startswith("-") and " " in lines[i - 1]:
+                head, word = lines[i - 1].rsplit(" ", 1)
+                lines[i - 1], lines[i] = head, f"{word} {lines[i]}"
+        return lines
+
+
+def _wrapped(text: str) -> str:
+    """A description paragraph for the raw formatter."""
+    import textwrap
+
+    return textwrap.fill(text, 78, break_on_hyphens=False)
+
+
+def _help(
+    meaning: str,
+    *,
+    default: str,
+    unit: str | None = None,
+    allowed: str | None = None,
+) -> str:
+    """One option's help: meaning, unit, allowed values, default (each stated once)."""
+    parts = [meaning.rstrip(".") + "."]
+    if unit:
+        parts.append(f"Unit: {unit}.")
+    if allowed:
+        parts.append(f"Allowed: {allowed}.")
+    parts.append(default.rstrip(".") + ".")
+    # argparse expands %-formats in help texts
+    return " ".join(parts).replace("%", "%%")
+
+
+def _examples(*lines: str) -> str:
+    return "examples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
+#: Examples printed at the end of each sub-command's help (a test parses every one).
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "simulate": (
+        "quadanalysis simulate --controller smc --scenario trapezoid",
+        "quadanalysis simulate --controller mpc --saturate --csv mpc.csv",
+        "quadanalysis simulate --controller pid --duration 10 --config my.toml --json",
+        "quadanalysis simulate --controller open-loop --thrust 6.3765 --duration 2",
+    ),
+    "report": (
+        "quadanalysis report",
+        "quadanalysis report --config my.toml --out my-report --format html --quiet",
+    ),
+    "stability": (
+        "quadanalysis stability",
+        "quadanalysis stability --config my.toml --json",
+    ),
+    "robustness": (
+        "quadanalysis robustness --samples 200",
+        "quadanalysis robustness --config my.toml --json --quiet",
+    ),
+    "list": (
+        "quadanalysis list controllers",
+        "quadanalysis list presets",
+        "quadanalysis list config",
+    ),
+}
+
+_CONFIG_HELP = _help(
+    "TOML config file: vehicle, simulation, controller, robustness and report settings, all "
+    "checked before any work (every key: 'quadanalysis list config')",
+    default="Default: none, the built-in settings (the paper's Table 1 on the OS4 vehicle)",
+)
+
+
+def _version() -> str:
+    """The installed distribution's version (the package's own when run from a source tree)."""
+    from importlib import metadata
+
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} must be finite")
-    return value
+        return metadata.version("quadanalysis")
+    except metadata.PackageNotFoundError:
+        from quadanalysis import __version__
+
+        return __version__
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 1")
-    return value
+def _add_config(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", default=None, action=_Once, help=_CONFIG_HELP)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for documentation and tests)."""
-    from quadanalysis.scenarios import SCENARIO_NAMES
-
-    parser = _Parser(
-        prog="quadanalysis",
-        description="Reproduce and check the PID/MPC/SMC quadcopter altitude-control study.",
+def _add_json(parser: argparse.ArgumentParser, instead_of: str) -> None:
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help=_help(
+            f"Print strict JSON on stdout instead of {instead_of} (no NaN or Infinity: a "
+            "missing value is null)",
+            default="Default: off",
+        ),
     )
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    sim = commands.add_parser("simulate", help="simulate one closed or open loop")
-    from quadanalysis.controllers.registry import CONTROLLER_NAMES
 
-    sim.add_argument("--controller", required=True, choices=(*CONTROLLER_NAMES, "open-loop"))
+def _add_simulate(commands: Any) -> None:
+    from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY
+    from quadanalysis.formatting import format_number
+    from quadanalysis.params import QuadParams
+    from quadanalysis.scenarios import SCENARIO_NAMES, SCENARIOS
+
+    sim = commands.add_parser(
+        "simulate",
+        help="simulate one closed or open loop",
+        description=_wrapped(
+            "Simulate one controller on one scenario (or the open loop) and print "
+            "its metrics with their units."
+        ),
+        epilog=_examples(*EXAMPLES["simulate"]),
+        formatter_class=_HelpFormatter,
+    )
+    laws = "; ".join(f"{name}: {spec.description}" for name, spec in REGISTRY.items())
+    sim.add_argument(
+        "--controller",
+        required=True,
+        choices=(*CONTROLLER_NAMES, "open-loop"),
+        action=_Once,
+        help=_help(
+            f"The altitude law to run ({laws}; open-loop: no controller, the constant thrust "
+            "--thrust)",
+            default="Required",
+        ),
+    )
+    scenarios = "; ".join(
+        f"{name}: {spec.description}" for name, spec in SCENARIOS.items() if name != "open-loop"
+    )
     sim.add_argument(
         "--scenario",
         choices=SCENARIO_NAMES,
         default=None,
-        help="default: step for controllers, open-loop for --controller open-loop",
+        action=_Once,
+        help=_help(
+            f"The reference to follow ({scenarios}; open-loop: "
+            f"{SCENARIOS['open-loop'].description}, with --controller open-loop only)",
+            default="Default: step with a controller, open-loop with --controller open-loop",
+        ),
     )
     sim.add_argument(
         "--thrust",
-        type=_finite_float,
+        metavar="U1",
+        type=_FINITE_NUMBER,
         default=None,
-        help="constant U1 in N for --controller open-loop",
+        action=_Once,
+        help=_help(
+            "Constant collective thrust of --controller open-loop (hover: m g, "
+            f"{format_number(QuadParams().hover_thrust, style='ascii')} N for the default "
+            "vehicle); refused with a controller",
+            unit="N",
+            allowed=_FINITE_NUMBER.allowed,
+            default="Required with --controller open-loop; no default",
+        ),
     )
-    sim.add_argument("--duration", type=_positive_float, default=None, help="s")
-    sim.add_argument("--config", default=None, help="TOML config file")
-    sim.add_argument("--saturate", action="store_true", help="clamp 0 <= U1 <= U1_max")
-    sim.add_argument("--csv", default=None, help="write the time series to this CSV file")
-    sim.add_argument("--json", action="store_true", help="print strict JSON to stdout")
+    durations = ", ".join(f"{name} {spec.duration:g} s" for name, spec in SCENARIOS.items())
+    sim.add_argument(
+        "--duration",
+        metavar="T",
+        type=_POSITIVE_NUMBER,
+        default=None,
+        action=_Once,
+        help=_help(
+            "Length of the run",
+            unit="s",
+            allowed=_POSITIVE_NUMBER.allowed,
+            default=f"Default: the scenario's ({durations})",
+        ),
+    )
+    _add_config(sim)
+    saturate = _setting("simulation", "saturate")
+    sim.add_argument(
+        "--saturate",
+        action="store_true",
+        help=_help(
+            f"Set [simulation] saturate = true: {saturate.help}",
+            default=f"Default: [simulation] saturate of the config ({saturate.default_text})",
+        ),
+    )
+    sim.add_argument(
+        "--csv",
+        metavar="FILE",
+        default=None,
+        action=_Once,
+        help=_help(
+            "Also write the time series (t, z, z_dot, altitude, z_ref, U1, ...) to this CSV file",
+            default="Default: none, no file written",
+        ),
+    )
+    _add_json(sim, "the table")
 
-    rep = commands.add_parser("report", help="build the reproduction report")
-    rep.add_argument("--config", default=None)
-    rep.add_argument("--out", default="reports", help="output directory (default reports/)")
-    rep.add_argument("--format", choices=("html", "pdf", "both"), default="both")
-    rep.add_argument("--quiet", action="store_true", help="no progress messages")
 
-    stab = commands.add_parser("stability", help="stability evidence (margins, Lyapunov)")
-    stab.add_argument("--config", default=None)
-    stab.add_argument("--json", action="store_true")
+def _add_report(commands: Any) -> None:
+    rep = commands.add_parser(
+        "report",
+        help="build the reproduction report",
+        description=_wrapped(
+            "Compute the whole study once and render the report (HTML and PDF), "
+            "results.json and the figures."
+        ),
+        epilog=_examples(*EXAMPLES["report"]),
+        formatter_class=_HelpFormatter,
+    )
+    _add_config(rep)
+    rep.add_argument(
+        "--out",
+        metavar="DIR",
+        default="reports",
+        action=_Once,
+        help=_help(
+            "Output directory (created if missing; its report files are replaced as a whole)",
+            default="Default: reports",
+        ),
+    )
+    rep.add_argument(
+        "--format",
+        choices=("html", "pdf", "both"),
+        default="both",
+        action=_Once,
+        help=_help(
+            "Which documents to render (results.json and the figures are always written)",
+            default="Default: both",
+        ),
+    )
+    rep.add_argument(
+        "--quiet",
+        action="store_true",
+        help=_help(
+            "No progress lines and no closing message (progress is shown on a terminal only)",
+            default="Default: off",
+        ),
+    )
 
-    rob = commands.add_parser("robustness", help="Monte-Carlo robustness campaign")
-    rob.add_argument("--config", default=None)
-    rob.add_argument("--samples", type=_positive_int, default=None)
-    rob.add_argument("--json", action="store_true")
-    rob.add_argument("--quiet", action="store_true")
+
+def _add_stability(commands: Any) -> None:
+    stab = commands.add_parser(
+        "stability",
+        help="stability evidence (margins, Lyapunov)",
+        description=_wrapped(
+            "Print the stability evidence of every controller: poles, gain, phase and "
+            "disk margins, Lyapunov checks, MPC conditioning, each with its unit."
+        ),
+        epilog=_examples(*EXAMPLES["stability"]),
+        formatter_class=_HelpFormatter,
+    )
+    _add_config(stab)
+    _add_json(stab, "the table")
+
+
+def _add_robustness(commands: Any) -> None:
+    rob = commands.add_parser(
+        "robustness",
+        help="Monte-Carlo robustness campaign",
+        description=_wrapped(
+            "Run the robustness campaign (seeded Monte-Carlo draws, one-parameter "
+            "sweeps, coupled 6-DOF runs) and print its tables and verdict."
+        ),
+        epilog=_examples(*EXAMPLES["robustness"]),
+        formatter_class=_HelpFormatter,
+    )
+    _add_config(rob)
+    samples = _setting("robustness", "samples")
+    check = _setting_check("robustness", "samples")
+    rob.add_argument(
+        "--samples",
+        metavar="N",
+        type=check,
+        default=None,
+        action=_Once,
+        help=_help(
+            "Monte-Carlo draws per controller (overrides [robustness] samples)",
+            unit=samples.unit,
+            allowed=check.allowed,
+            default=f"Default: [robustness] samples of the config ({samples.default_text})",
+        ),
+    )
+    _add_json(rob, "the tables")
+    rob.add_argument(
+        "--quiet",
+        action="store_true",
+        help=_help(
+            "No progress bars on stderr (shown on a terminal only; --json implies --quiet)",
+            default="Default: off",
+        ),
+    )
+
+
+#: What ``quadanalysis list`` lists.
+LISTINGS: dict[str, str] = {
+    "controllers": "every controller, its config section and whether the paper has it",
+    "presets": "every vehicle preset and the source of its values",
+    "scenarios": "every scenario, its duration and what it is",
+    "config": "every config key with its default, unit and allowed values",
+}
+
+
+def _add_list(commands: Any) -> None:
+    listing = commands.add_parser(
+        "list",
+        help="list controllers, presets, scenarios or config keys",
+        description="List what the other commands accept.\n\n"
+        + "\n".join(f"  {name:<12} {text}" for name, text in LISTINGS.items()),
+        epilog=_examples(*EXAMPLES["list"]),
+        formatter_class=_HelpFormatter,
+    )
+    listing.add_argument("what", choices=tuple(LISTINGS), help="what to list (required)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for documentation and tests)."""
+    parser = _Parser(
+        prog="quadanalysis",
+        formatter_class=_HelpFormatter,
+        description="Reproduce and check the PID/MPC/SMC quadcopter altitude-control study.",
+        epilog="Run 'quadanalysis COMMAND --help' for a command's options, defaults and examples.",
+        # an abbreviated flag (--dur) would be taken for the one it starts, silently
+        allow_abbrev=False,
+    )
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"quadanalysis {_version()}",
+        help="print the version",
+    )
+    commands = parser.add_subparsers(
+        dest="command", required=True, parser_class=_Parser, metavar="COMMAND"
+    )
+    _add_simulate(commands)
+    _add_report(commands)
+    _add_stability(commands)
+    _add_robustness(commands)
+    _add_list(commands)
+    for sub in commands.choices.values():
+        sub.allow_abbrev = False
     return parser
 
 
@@ -137,17 +498,8 @@ def _load(path: str | None):
     return load_settings(path)
 
 
-def _command_simulate(args: argparse.Namespace) -> int:
-    from quadanalysis.run_metrics import result_metrics
-    from quadanalysis.runs import Runner
-    from quadanalysis.scenarios import get_scenario
-    from quadanalysis.simulate import dumps_strict
-
-    settings = _load(args.config)
-    if args.csv:
-        _check_output_file("--csv", args.csv)
-    runner = Runner(settings)
-    saturate = True if args.saturate else None
+def _check_simulate_flags(args: argparse.Namespace) -> None:
+    """Refuse a flag that does not apply to the chosen controller: none is dropped silently."""
     if args.controller == "open-loop":
         if args.scenario not in (None, "open-loop"):
             raise UsageError(
@@ -156,6 +508,42 @@ def _command_simulate(args: argparse.Namespace) -> int:
             )
         if args.thrust is None:
             raise UsageError("--thrust U1 (N) is required with --controller open-loop")
+    else:
+        if args.thrust is not None:
+            raise UsageError(
+                f"--thrust={args.thrust:g} applies to --controller open-loop only, not to "
+                f"--controller {args.controller}"
+            )
+        if args.scenario == "open-loop":
+            raise UsageError(
+                f"--scenario=open-loop runs with --controller open-loop only, not with "
+                f"--controller {args.controller} (allowed: step, trapezoid, sine)"
+            )
+
+
+def _warn(message: str) -> None:
+    print(f"quadanalysis: warning: {message}", file=sys.stderr)
+
+
+def _command_simulate(args: argparse.Namespace) -> int:
+    from quadanalysis.cli_format import format_simulation
+    from quadanalysis.run_metrics import result_metrics
+    from quadanalysis.runs import Runner
+    from quadanalysis.scenarios import get_scenario
+    from quadanalysis.simulate import dumps_strict
+
+    _check_simulate_flags(args)
+    settings = _load(args.config)
+    if args.csv:
+        _check_output_file("--csv", args.csv)
+    runner = Runner(settings)
+    saturate = True if args.saturate else None
+    if args.controller == "open-loop":
+        if "divergence_bound" in settings.section("simulation"):
+            _warn(
+                "[simulation] divergence_bound does not apply to --controller open-loop: only "
+                "a non-finite state counts as divergence there"
+            )
         result = runner.open_loop(args.thrust, args.duration, saturate=saturate)
         metrics: dict[str, Any] = {
             "final_z": float(result.z[-1]),
@@ -163,15 +551,7 @@ def _command_simulate(args: argparse.Namespace) -> int:
             "peak_thrust": float(result.peak_thrust),
         }
     else:
-        if args.thrust is not None:
-            raise UsageError(
-                f"--thrust={args.thrust:g} applies to --controller open-loop only, not to "
-                f"--controller {args.controller}"
-            )
-        scenario = args.scenario or "step"
-        if scenario == "open-loop":
-            raise UsageError("--scenario=open-loop runs with --controller open-loop")
-        spec = get_scenario(scenario)
+        spec = get_scenario(args.scenario or "step")
         result = runner.run(args.controller, spec, duration=args.duration, saturate=saturate)
         metrics = result_metrics(result, spec.kind)
     payload = {
@@ -188,14 +568,7 @@ def _command_simulate(args: argparse.Namespace) -> int:
     text = dumps_strict(payload)
     if args.csv:
         result.to_csv(args.csv)
-    if args.json:
-        print(text)
-    else:
-        state = f"DIVERGED at t = {result.divergence_time:.3f} s" if result.diverged else "ok"
-        print(f"{result.controller} on {result.scenario}: {state}")
-        for key, value in metrics.items():
-            missing = value is None or (isinstance(value, float) and math.isnan(value))
-            print(f"  {key:26s} {'n/a' if missing else f'{value:.6g}'}")
+    print(text if args.json else format_simulation(payload))
     return 1 if result.diverged else 0
 
 
@@ -247,17 +620,33 @@ def _command_stability(args: argparse.Namespace) -> int:
 
 def _command_robustness(args: argparse.Namespace) -> int:
     from quadanalysis import robustness
+    from quadanalysis.cli_format import format_campaign_table
     from quadanalysis.simulate import dumps_strict
 
     config = _load(args.config)
     campaign = robustness.run_campaign(
         config, samples=args.samples, progress=_progress(args.quiet or args.json)
     )
-    print(dumps_strict(campaign) if args.json else robustness.format_campaign(campaign))
+    print(dumps_strict(campaign) if args.json else format_campaign_table(campaign))
+    return 0
+
+
+def _command_list(args: argparse.Namespace) -> int:
+    from quadanalysis import cli_format
+
+    print(
+        {
+            "controllers": cli_format.format_controllers,
+            "presets": cli_format.format_presets,
+            "scenarios": cli_format.format_scenarios,
+            "config": cli_format.format_config_keys,
+        }[args.what]()
+    )
     return 0
 
 
 _COMMANDS = {
+    "list": _command_list,
     "simulate": _command_simulate,
     "report": _command_report,
     "stability": _command_stability,
