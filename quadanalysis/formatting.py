@@ -37,6 +37,8 @@ import numbers
 from collections.abc import Sequence
 from typing import Any, Literal
 
+import numpy as np
+
 __all__ = [
     "Style",
     "MISSING",
@@ -62,8 +64,8 @@ def _check_style(style: str) -> None:
 
 
 def _is_bool(value: Any) -> bool:
-    # numpy booleans are not numbers.Integral but must read as yes/no, not 1/0
-    return isinstance(value, bool) or type(value).__name__ == "bool_"
+    # numpy booleans are no Python bool, but read as yes/no all the same
+    return isinstance(value, bool | np.bool_)
 
 
 def format_number(value: Any, digits: int = 4, *, style: Style = "unicode") -> str:
