@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -403,3 +404,203 @@ def test_thrust_flag_is_refused_for_a_controller(capsys):
     status, out, err = run(capsys, "simulate", "--controller", "pid", "--thrust", "5")
     assert status == 2 and out == ""
     assert "--thrust" in err and "open-loop" in err and len(err.splitlines()) == 1
+
+
+# ------------------------------------------------------------------ help, version, listings
+HELP_COMMANDS = ("simulate", "report", "stability", "robustness", "list")
+
+
+def _help_text(capsys, *argv: str) -> str:
+    with pytest.raises(SystemExit) as stop:
+        main([*argv, "--help"])
+    assert stop.value.code == 0
+    return capsys.readouterr().out
+
+
+def _sub_parsers():
+    import argparse
+
+    from quadanalysis.cli import build_parser
+
+    parser = build_parser()
+    (commands,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return commands.choices
+
+
+def _options(command: str):
+    return [a for a in _sub_parsers()[command]._actions if a.option_strings and a.dest != "help"]
+
+
+@pytest.mark.parametrize("command", HELP_COMMANDS)
+def test_every_option_states_its_default_and_numbers_their_unit(capsys, command) -> None:
+    """The help text of each option (as printed) says what its default is, or that it is
+    required; an option taking a number says its unit and what is allowed."""
+    from quadanalysis.cli import _Check
+
+    text = _help_text(capsys, command)
+    blocks = re.split(r"\n(?=  -)", text.split("\n\nexamples:")[0])
+    for action in _options(command):
+        flag = action.option_strings[0]
+        (block,) = [b for b in blocks if re.match(rf"\s+{flag}\b", b)]
+        block = " ".join(block.split())
+        assert re.search(r"Default: |Required", block), (flag, block)
+        if isinstance(action.type, _Check):
+            assert re.search(r"Unit: \S+", block), (flag, block)
+            assert f"Allowed: {action.type.allowed}." in block, (flag, block)
+        for choice in action.choices or ():
+            assert choice in block, (flag, choice)
+
+
+@pytest.mark.parametrize("command", HELP_COMMANDS)
+def test_help_ends_with_examples_that_parse_and_pass_the_flag_checks(capsys, command) -> None:
+    import shlex
+
+    from quadanalysis.cli import EXAMPLES, _check_simulate_flags, build_parser
+
+    text = _help_text(capsys, command)
+    examples = text.split("examples:\n")[1].strip().splitlines()
+    assert [line.strip() for line in examples] == list(EXAMPLES[command])
+    for line in EXAMPLES[command]:
+        argv = shlex.split(line)
+        assert argv[0] == "quadanalysis"
+        args = build_parser().parse_args(argv[1:])
+        assert args.command == command
+        if command == "simulate":
+            _check_simulate_flags(args)
+
+
+def test_help_as_the_acceptance_reader_sees_it(capsys) -> None:
+    """Each option with a value (``--opt VALUE``) has "default" or "required" in its block,
+    read the way a reader of the raw help would (blocks start at an indented dash)."""
+    for command in ("simulate", "report", "stability", "robustness"):
+        text = _help_text(capsys, command)
+        for block in re.split(r"\n(?=\s+-)", text):
+            match = re.match(r"\s+(?:-\w, )?(--[a-z-]+)(\s+[A-Z_{][^\s]*)?", block)
+            if not match or match.group(1) == "--help" or not match.group(2):
+                continue
+            assert re.search(r"default|required", block, flags=re.I), (command, block)
+
+
+def test_help_and_validation_share_their_source(capsys) -> None:
+    """--samples: allowed values, unit and default come from [robustness] samples, and the flag
+    is checked by the config's own rule; --saturate's default is [simulation] saturate's."""
+    from dataclasses import fields
+
+    from quadanalysis.settings import SimulationSettings
+    from quadanalysis.settings.robustness import RobustnessSettings
+
+    (samples,) = [f for f in fields(RobustnessSettings) if f.name == "samples"]
+    text = " ".join(_help_text(capsys, "robustness").split())
+    assert f"Allowed: {samples.metadata['allowed']}." in text
+    assert f"Unit: {samples.metadata['unit']}." in text
+    assert f"({samples.default})" in text
+    for bad in ("0", "1.5", "-2", "many"):
+        status, _, err = run(capsys, "robustness", "--samples", bad)
+        assert status == 2 and f"must be {samples.metadata['allowed']}" in err, err
+    (saturate,) = [f for f in fields(SimulationSettings) if f.name == "saturate"]
+    text = " ".join(_help_text(capsys, "simulate").split())
+    assert f"[simulation] saturate of the config ({str(saturate.default).lower()})" in text
+    assert saturate.metadata["help"] in text
+
+
+def test_version(capsys) -> None:
+    from importlib import metadata
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"quadanalysis {metadata.version('quadanalysis')}"
+    done = subprocess.run(
+        [sys.executable, "-m", "quadanalysis", "--version"], capture_output=True, text=True
+    )
+    assert done.returncode == 0 and re.fullmatch(r"quadanalysis \d+\.\d+\S*\n", done.stdout)
+
+
+@pytest.mark.parametrize(
+    ("what", "needles"),
+    [
+        ("controllers", ["pid", "mpc", "smc", "lqr", "open-loop", "beyond the paper"]),
+        ("presets", ["os4", "os4-ii", "luukkonen-2011", "Aalto University 2011"]),
+        ("scenarios", ["step", "trapezoid", "sine", "open-loop", "20 s", "30 s"]),
+        ("config", ["[vehicle]", "[robustness]", "plant_step", "samples", "Kp"]),
+    ],
+)
+def test_list(capsys, what, needles) -> None:
+    status, out, err = run(capsys, "list", what)
+    assert status == 0 and err == ""
+    for needle in needles:
+        assert needle in out, needle
+
+
+def test_list_refuses_an_unknown_listing(capsys) -> None:
+    status, out, err = run(capsys, "list", "gains")
+    assert status == 2 and out == "" and "gains" in err and "controllers" in err
+
+
+# ------------------------------------------------------------------------ no silent flags
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["simulate", "--controller", "lqr", "--thrust", "6"], ["--thrust=6", "open-loop only"]),
+        (["simulate", "--controller", "mpc", "--scenario", "open-loop"], ["--scenario=open-loop"]),
+        (
+            ["simulate", "--controller", "open-loop", "--thrust", "1", "--scenario", "sine"],
+            ["--scenario=sine", "needs a controller"],
+        ),
+        (
+            ["simulate", "--controller", "pid", "--duration", "5", "--duration", "6"],
+            ["given twice"],
+        ),
+        (["simulate", "--controller", "pid", "--controller", "smc"], ["--controller", "twice"]),
+        (["report", "--out", "a", "--out", "b"], ["--out", "given twice"]),
+        (["simulate", "--controller", "pid", "--dur", "5"], ["--dur"]),  # no abbreviations
+        (["robustness", "--sample", "5"], ["--sample"]),
+        (["stability", "--samples", "5"], ["--samples"]),  # a flag of another command
+        (["report", "--json"], ["--json"]),
+    ],
+)
+def test_a_flag_that_does_not_apply_is_refused(capsys, argv, needles) -> None:
+    status, out, err = run(capsys, *argv)
+    assert status == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    for needle in needles:
+        assert needle in err, (needle, err)
+
+
+def test_a_repeated_flag_with_the_same_value_is_accepted(capsys) -> None:
+    status, out, _ = run(
+        capsys, "simulate", "--controller", "open-loop", "--controller", "open-loop",
+        "--thrust", "0", "--duration", "1", "--json",
+    )  # fmt: skip
+    assert status == 0 and _strict(out)["controller"] == "open-loop"
+
+
+def test_a_config_key_that_open_loop_does_not_use_is_warned_about(capsys, tmp_path) -> None:
+    config = tmp_path / "bound.toml"
+    config.write_text("[simulation]\ndivergence_bound = 5.0\n")
+    status, out, err = run(
+        capsys, "simulate", "--controller", "open-loop", "--thrust", "0", "--duration", "2",
+        "--config", str(config), "--json",
+    )  # fmt: skip
+    assert status == 0 and _strict(out)["diverged"] is False  # it fell 19.6 m > 5 m all the same
+    assert err.startswith("quadanalysis: warning: [simulation] divergence_bound")
+    assert len(err.splitlines()) == 1
+    status, _, err = run(
+        capsys, "simulate", "--controller", "pid", "--duration", "1", "--config", str(config)
+    )
+    assert status == 0 and err == ""  # it applies to a controller: no warning
+
+
+def test_human_simulate_output_has_a_unit_on_every_value(capsys) -> None:
+    from quadanalysis.cli_format import METRIC_INFO
+
+    status, out, _ = run(capsys, "simulate", "--controller", "smc", "--duration", "3")
+    assert status == 0
+    lines = out.splitlines()
+    assert lines[0] == "smc on step: ok"
+    rows = [line.split() for line in lines[4:]]
+    for row in rows:
+        key, value = row[0], row[1]
+        unit = METRIC_INFO[key][0]
+        if value != "n/a":
+            assert " ".join(row[2 : 2 + len(unit.split())]) == unit, row

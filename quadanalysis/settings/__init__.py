@@ -63,6 +63,12 @@ def _setting(unit: str, help: str, allowed: str) -> dict[str, str]:
     return {"unit": unit, "help": help, "allowed": allowed}
 
 
+_DIVIDES_SAMPLE_TIMES = (
+    "a finite number > 0 that divides each sample time ([pid], [smc], [lqr], [mpc] dt "
+    "and [robustness] sample_time)"
+)
+
+
 @dataclass(frozen=True, eq=False)  # compared as a mapping, as the older dict was
 class SimulationSettings(Mapping):
     """``[simulation]``: engine settings.
@@ -81,12 +87,14 @@ class SimulationSettings(Mapping):
     """
 
     plant_step: float = field(
-        default=1e-3, metadata=_setting("s", "RK4 step of the plant", "a finite number > 0")
+        default=1e-3, metadata=_setting("s", "RK4 step of the plant", _DIVIDES_SAMPLE_TIMES)
     )
     divergence_bound: float = field(
         default=100.0,
         metadata=_setting(
-            "m", "|z - z_d| beyond which a run is diverged (inf: only a non-finite state)", "> 0"
+            "m",
+            "|z - z_d| beyond which a run is diverged (inf: only a non-finite state)",
+            "> 0, inf allowed",
         ),
     )
     saturate: bool = field(
