@@ -37,6 +37,14 @@ def hover_system(params: QuadParams, output: str = "both") -> control.StateSpace
     -------
     control.StateSpace
         States (z, ż); input δU1 = U1 − m g (N); A = [[0, 1], [0, 0]], B = [0, −1/m]ᵀ.
+
+    Examples
+    --------
+    >>> sys = hover_system(QuadParams(), output="altitude")
+    >>> sys.B.ravel().round(4).tolist()  # dz_dot/dt = -dU1/m: more thrust climbs
+    [0.0, -1.5385]
+    >>> sys.poles().tolist()  # a double integrator: not asymptotically stable
+    [0j, 0j]
     """
     rows = {"z": [1.0, 0.0], "altitude": [-1.0, 0.0]}
     if output == "both":

@@ -205,6 +205,18 @@ class QuadParams:
         ------
         ValueError
             For an unknown name; the message lists the allowed ones.
+
+        Examples
+        --------
+        >>> QuadParams.preset("os4-ii").m
+        0.53
+        >>> heavy = QuadParams.preset("os4").with_changes(m=1.0)
+        >>> round(heavy.hover_thrust, 3), round(heavy.U1_max, 3)  # U1_max follows 2 m g
+        (9.81, 19.62)
+        >>> QuadParams.preset("os5")
+        Traceback (most recent call last):
+        ...
+        ValueError: vehicle preset='os5' is unknown (allowed: luukkonen-2011, os4, os4-ii)
         """
         try:
             values = PRESETS[name]

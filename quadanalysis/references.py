@@ -294,6 +294,16 @@ class Trapezoid(Reference):
     hold : float
         Time spent at ``target``, s (≥ 0). Default 10 s: our choice, giving a 0 → 5 m → 0
         manoeuvre at 1 m/s a total duration of 20 s inside the ~30 s run of DESIGN.md §6.
+
+    Examples
+    --------
+    >>> ref = Trapezoid(target=-5.0, rate=1.0, t_start=2.0, hold=10.0)
+    >>> ref(4.0)  # (z_d, z_d_dot, z_d_ddot) two seconds into the climb
+    (-2.0, -1.0, 0.0)
+    >>> ref.corner_times, ref.duration
+    ((2.0, 7.0, 17.0, 22.0), 20.0)
+    >>> ref.describe()
+    'trapezoid of z_d 0 m -> -5 m -> 0 m at 1 m/s, hold 10 s, from t = 2 s'
     """
 
     target: float

@@ -118,7 +118,18 @@ OPEN_LOOP_THRUST_FRACTIONS: dict[str, float] = {
 
 
 def get_scenario(name: str) -> Scenario:
-    """The scenario called ``name``; ValueError naming the allowed ones otherwise."""
+    """The scenario called ``name``; ValueError naming the allowed ones otherwise.
+
+    Examples
+    --------
+    >>> step = get_scenario("step")
+    >>> step.duration, step.kind, step.reference(0.0)
+    (20.0, 'step', (-1.0, 0.0, 0.0))
+    >>> get_scenario("ramp")
+    Traceback (most recent call last):
+    ...
+    ValueError: scenario='ramp' is unknown (allowed: step, trapezoid, sine, open-loop)
+    """
     try:
         return SCENARIOS[name]
     except KeyError:

@@ -199,7 +199,8 @@ def test_the_docs_page_includes_the_generated_reference() -> None:
 def _package_modules() -> list[str]:
     names = ["quadanalysis"]
     for info in pkgutil.walk_packages(quadanalysis.__path__, "quadanalysis."):
-        names.append(info.name)
+        if not info.name.endswith("__main__"):  # importing it runs the command
+            names.append(info.name)
     return sorted(names)
 
 

@@ -40,7 +40,15 @@ def controller_class(name: str) -> type[AltitudeController]:
 
 
 def make_controller(name: str, params: QuadParams, **overrides: Any) -> AltitudeController:
-    """Controller ``name`` for vehicle ``params``, Table 1 defaults overridden by ``overrides``."""
+    """Controller ``name`` for vehicle ``params``, Table 1 defaults overridden by ``overrides``.
+
+    Examples
+    --------
+    >>> from quadanalysis import QuadParams
+    >>> smc = make_controller("smc", QuadParams(), switching="tanh", boundary_layer=0.05)
+    >>> smc.Ka, smc.switching, smc.sample_time  # Table 1's Ka, sample time 1 ms
+    (18.0, 'tanh', 0.001)
+    """
     cls = controller_class(name)
     try:
         return cls(params, **overrides)

@@ -338,7 +338,7 @@ def _check_sample_times(
 
 
 def parse_settings(text: str, path: str | None = None) -> Settings:
-    """Validate TOML text into :class:`Settings` (every section, every rule).
+    r"""Validate TOML text into :class:`Settings` (every section, every rule).
 
     Parameters
     ----------
@@ -355,6 +355,16 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     ------
     ConfigError
         One line naming ``[section] key``, the value and what is allowed.
+
+    Examples
+    --------
+    >>> settings = parse_settings('[vehicle]\npreset = "os4-ii"\n[pid]\nKp = 10.0\n')
+    >>> settings.vehicle.m, settings.controllers["pid"].Kp, settings.controllers["pid"].Ki
+    (0.53, 10.0, 1.65)
+    >>> parse_settings("[pid]\nKp = -1.0\n")
+    Traceback (most recent call last):
+    ...
+    quadanalysis.settings.errors.ConfigError: config key [pid] Kp=-1.0 is invalid: must be >= 0
     """
     try:
         data = tomllib.loads(text)
