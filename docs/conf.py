@@ -4,6 +4,7 @@ reference, which is generated here from the settings dataclasses on every build.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -56,5 +57,31 @@ def _generate(app) -> None:
             os.environ["COLUMNS"] = previous
 
 
+_LITERAL = re.compile(r"(``.*?``)")
+
+
+def _escape_bars(app, what, name, obj, options, lines: list[str]) -> None:
+    """Our docstrings write |x| for an absolute value, which reStructuredText would read as a
+    substitution: escape each bar outside literals, examples and literal blocks."""
+    in_block, block_indent = False, 0
+    for i, line in enumerate(lines):
+        stripped = line.lstrip()
+        indent = len(line) - len(stripped)
+        if in_block and stripped and indent <= block_indent:
+            in_block = False
+        if in_block or stripped.startswith((">>>", "...")) or "|" not in line:
+            if line.rstrip().endswith("::"):
+                in_block, block_indent = True, indent
+            continue
+        parts = _LITERAL.split(line)
+        lines[i] = "".join(
+            part if part.startswith("``") else part.replace("|", "\\|") for part in parts
+        )
+        if line.rstrip().endswith("::"):
+            in_block, block_indent = True, indent
+
+
 def setup(app) -> None:
     app.connect("builder-inited", _generate)
+    # before numpydoc (priority 500) turns the sections into reStructuredText
+    app.connect("autodoc-process-docstring", _escape_bars, priority=400)

@@ -255,3 +255,45 @@ def test_guide_examples_run(page: str) -> None:
     assert failures == 0, report
     if page == "guide.rst":
         assert tries >= 10  # the guide is mostly runnable examples
+
+
+# ------------------------------------------------------------------------------ the pages
+API_GROUPS = ("model", "controllers", "simulation", "stability", "robustness", "study",
+              "report", "cli")  # fmt: skip
+
+
+def test_every_module_is_on_exactly_one_api_page() -> None:
+    documented: dict[str, str] = {}
+    for group in API_GROUPS:
+        page = (DOCS / "api" / f"{group}.rst").read_text(encoding="utf-8")
+        for name in re.findall(r"^\.\. automodule:: (\S+)$", page, flags=re.M):
+            assert name not in documented, (name, documented.get(name), group)
+            documented[name] = group
+    index = (DOCS / "index.rst").read_text(encoding="utf-8")
+    for group in API_GROUPS:
+        assert f"api/{group}" in index
+    expected = {name for name in MODULES if name != "quadanalysis"}
+    assert set(documented) == expected
+
+
+def test_every_command_has_its_help_on_the_cli_page() -> None:
+    from quadanalysis.cli import build_parser
+
+    page = (DOCS / "cli.rst").read_text(encoding="utf-8")
+    parser = build_parser()
+    (commands,) = [a for a in parser._actions if isinstance(getattr(a, "choices", None), dict)]
+    for name in commands.choices:
+        assert f"_generated/help_{name}.txt" in page, name
+
+
+def test_make_docs_installs_the_docs_extra_and_builds_strictly() -> None:
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    extra = " ".join(project["project"]["optional-dependencies"]["docs"])
+    assert "sphinx" in extra and "numpydoc" in extra
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    assert re.search(r"^docs: ", makefile, flags=re.M)
+    assert ".[test,docs]" in makefile and "sphinx -b html" in makefile and " -W " in makefile
+    ignored = (ROOT / ".gitignore").read_text(encoding="utf-8").split()
+    assert "docs/_build/" in ignored and "docs/_generated/" in ignored
