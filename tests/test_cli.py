@@ -604,3 +604,19 @@ def test_human_simulate_output_has_a_unit_on_every_value(capsys) -> None:
         unit = METRIC_INFO[key][0]
         if value != "n/a":
             assert " ".join(row[2 : 2 + len(unit.split())]) == unit, row
+
+
+def test_the_readme_shows_every_option_and_listing() -> None:
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Command line\n")[1].split("\n## ")[0]
+    for command in ("simulate", "report", "stability", "robustness"):
+        usage = [line for line in section.splitlines() if f"quadanalysis {command}" in line]
+        assert usage, command
+        for action in _options(command):
+            assert action.option_strings[0] in section, (command, action.option_strings[0])
+    for needle in ("--version", "list {controllers,presets,scenarios,config}", "make docs"):
+        assert needle in section, needle
+    robustness = [line for line in section.splitlines() if "quadanalysis robustness" in line]
+    assert "--quiet" in robustness[0]
