@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from quadanalysis.config import load_config, parse_config
 from quadanalysis.controllers.mpc import mpc_matrices
 from quadanalysis.figures import stability_figures as figures
+from quadanalysis.formatting import format_number
 from quadanalysis.params import QuadParams
 from quadanalysis.stability import (
     format_stability_table,
@@ -229,9 +230,10 @@ def test_table_shows_summary_numbers(summary):
         smc["reaching_time_bound"],
         smc["reaching_time_measured"],
     ):
-        assert format(value, ".4g") in table
+        # the package's one formatter, as a terminal shows it
+        assert format_number(value, style="ascii") in table
     line = next(row for row in table.splitlines() if "gain margin upper" in row)
-    assert line.split()[-1] == "inf"
+    assert line.split()[-2:] == ["inf", "dB"]
     for verdict in (pid["verdict"], mpc["verdict"], smc["verdict"]):
         assert verdict in table
 
