@@ -16,6 +16,7 @@ from quadanalysis.controllers.mpc import (
     mpc_matrices,
     paper_condition_number,
 )
+from quadanalysis.formatting import format_number
 from quadanalysis.params import QuadParams
 from quadanalysis.runs import Runner
 from quadanalysis.scenarios import get_scenario
@@ -326,8 +327,9 @@ class MPCStability:
             f"spectral radius {radius:.4f}; P "
             f"{'> 0' if loop.positive_definite else 'not positive definite'} "
             f"(min eigenvalue {loop.lyapunov_min_eigenvalue:.4g}); Hessian condition number "
-            f"{d.condition_number:.3g} at dt = {d.dt:g} s against the paper's "
-            f"{self.paper_condition_number:.3g} (reached at dt = {self.paper_dt:.4g} s)."
+            f"{format_number(d.condition_number, 3, style='ascii')} at dt = {d.dt:g} s against "
+            f"the paper's {format_number(self.paper_condition_number, 3, style='ascii')} "
+            f"(reached at dt = {self.paper_dt:.4g} s)."
         )
         return out
 

@@ -11,6 +11,7 @@ from typing import Any
 import control
 import numpy as np
 
+from quadanalysis.formatting import format_complex_pairs
 from quadanalysis.linear import altitude_plant
 from quadanalysis.params import QuadParams
 from quadanalysis.runs import Runner
@@ -102,10 +103,10 @@ class PIDStability:
 
 
 def _fmt_poles(poles: np.ndarray) -> str:
-    parts = []
-    for re, im in _pairs(poles):
-        parts.append(f"{re:.3g}" if abs(im) < 1e-12 else f"{re:.3g}{im:+.3g}j")
-    return ", ".join(parts)
+    # the package's one formatter, as the command line prints poles
+    return format_complex_pairs(
+        [[re, 0.0 if abs(im) < 1e-12 else im] for re, im in _pairs(poles)], 3, style="ascii"
+    )
 
 
 def _bode(num: np.ndarray, den: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
