@@ -74,9 +74,7 @@ _FINITE_NUMBER = _Check("a finite number", lambda text: _finite(text, positive=F
 def _setting_check(section: str, key: str) -> _Check:
     """The check of a flag that sets config key ``[section] key``: the value is read as TOML and
     validated by the config's own rules, and ``allowed`` is that key's metadata."""
-    from quadanalysis.settings.reference import config_keys
-
-    (entry,) = [k for k in config_keys(section) if k.key == key]
+    entry = _setting(section, key)
 
     def convert(text: str) -> Any:
         import tomllib
