@@ -113,6 +113,9 @@ def _probes(key: ConfigKey) -> tuple[list, list]:
     elif text == "true or false":
         good += [True, False]
         bad += ["yes", 1]
+    elif m := re.fullmatch(r"true, false or (.*)", text):
+        good += [True, False, *re.findall(r'"([^"]+)"', m.group(1))]
+        bad += ["yes", 1]
     elif m := re.fullmatch(r"a list of (.*)", text):
         names = re.findall(r'"([^"]+)"', m.group(1))
         good += [names[:1], names]

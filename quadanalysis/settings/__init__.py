@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY, build_controller
+from quadanalysis.model import KINEMATICS
 from quadanalysis.params import PRESETS, QuadParams
 from quadanalysis.settings.errors import ConfigError
 from quadanalysis.settings.robustness import RobustnessSettings, robustness_settings
@@ -84,6 +85,9 @@ class SimulationSettings(Mapping):
         |z − z_d| beyond which a run is diverged, m (inf: only a non-finite state).
     saturate : bool
         Clamp 0 ≤ U1 ≤ U1_max (the paper's figures run without).
+    kinematics : {"paper", "exact"}
+        Attitude kinematics of the 6-DOF model (:mod:`quadanalysis.model`): the paper's
+        small-angle reading (Euler-angle rates = body rates) or the exact ZYX map.
     """
 
     plant_step: float = field(
@@ -101,6 +105,15 @@ class SimulationSettings(Mapping):
         default=False,
         metadata=_setting(
             "", "clamp 0 <= U1 <= U1_max (the paper's figures run without)", "true or false"
+        ),
+    )
+    kinematics: str = field(
+        default="paper",
+        metadata=_setting(
+            "",
+            "attitude kinematics of the 6-DOF runs: the paper's (Euler-angle rates as body "
+            "rates) or the exact ZYX map",
+            "one of " + ", ".join(f'"{k}"' for k in KINEMATICS),
         ),
     )
 
@@ -132,12 +145,23 @@ class ReportSettings:
     ----------
     robustness : bool
         Include the robustness study (the slowest part of the build).
+    crosscheck : {"auto", True, False}
+        Include the independent cross-check against RotorPy (appendix): "auto" when the
+        optional extra ``xval`` is installed.
     """
 
     robustness: bool = field(
         default=True,
         metadata=_setting(
             "", "include the robustness study (the slowest part of the build)", "true or false"
+        ),
+    )
+    crosscheck: bool | str = field(
+        default="auto",
+        metadata=_setting(
+            "",
+            'include the cross-check against RotorPy ("auto": when the xval extra is installed)',
+            'true, false or "auto"',
         ),
     )
 
@@ -246,6 +270,14 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
         if key not in SIMULATION_KEYS:
             raise _unknown("[simulation] ", key, tuple(SIMULATION_KEYS))
         expected = type(SIMULATION_KEYS[key])
+        if key == "kinematics":
+            if value not in KINEMATICS:
+                allowed = ", ".join(repr(k) for k in KINEMATICS)
+                raise ConfigError(
+                    f"config key [simulation] kinematics={value!r} is invalid (allowed: {allowed})"
+                )
+            values[key] = value
+            continue
         if expected is bool:
             ok = isinstance(value, bool)
         else:
@@ -265,6 +297,13 @@ def _report(data: dict[str, Any]) -> ReportSettings:
     for key, value in data.items():
         if key not in allowed:
             raise _unknown("[report] ", key, allowed)
+        if key == "crosscheck" and value == "auto":
+            continue
+        if key == "crosscheck" and not isinstance(value, bool):
+            raise ConfigError(
+                f"config key [report] crosscheck={value!r} is invalid: must be true, false or "
+                '"auto"'
+            )
         if not isinstance(value, bool):
             raise ConfigError(
                 f"config key [report] {key}={value!r} is invalid: must be true or false"

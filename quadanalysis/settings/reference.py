@@ -9,7 +9,7 @@ what :func:`quadanalysis.settings.parse_settings` accepts.
 Examples
 --------
 >>> [key.key for key in config_keys("report")]
-['robustness']
+['robustness', 'crosscheck']
 >>> key = config_keys("pid")[0]
 >>> key.key, key.default_text, key.unit, key.allowed
 ('Kp', '8.85', 'N/m', '>= 0')
@@ -40,6 +40,7 @@ _TOML_TYPES: dict[str, str] = {
     "str | None": "string",
     "bool | None": "boolean",
     "float | str": "number or string",
+    "bool | str": "boolean or string",
     "tuple[float, float]": "[number, number]",
     "tuple[float, ...]": "list of numbers",
     "tuple[str, ...]": "list of strings",
