@@ -44,7 +44,9 @@ __all__ = [
 
 ENV = "QUADANALYSIS_JIT"
 _ON, _OFF = ("", "1", "true", "yes", "on"), ("0", "false", "no", "off")
-_PARALLEL_RUNS = 512
+# Threads for batches big enough to pay for them (and for compiling the threaded kernel,
+# some 10 s the first time).
+_PARALLEL_RUNS = 4096
 _module: Any = None
 _compile_seconds: float | None = None
 
@@ -234,7 +236,6 @@ def run_hover(
     refs = np.ascontiguousarray(references, dtype=float)
     g = float(plant.g)
 
-    # Threads only for batches big enough to pay for starting them.
     kernel = kernels.hover_runs_parallel if n >= _PARALLEL_RUNS else kernels.hover_runs
 
     def advance(k_start: int, k_stop: int) -> None:

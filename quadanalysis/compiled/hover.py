@@ -135,7 +135,7 @@ def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
     return par[0], 0.0, s0, s1, s2
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _crossing(met, i, slot, level, k, t, t_prev, x, x0):
     # First sample at or above ``level``, interpolated back to the crossing (metrics.py).
     if x >= level and math.isnan(met[i, slot]):
@@ -149,7 +149,7 @@ def _crossing(met, i, slot, level, k, t, t_prev, x, x0):
             met[i, slot] = t_prev + frac * (t - t_prev)
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _metric_sample(met, i, qp, k, t, t_prev, y, y_ref, u1, in_tail):
     """Fold record k (time t, s) of run i into its online metrics (see metrics.py)."""
     # Parameters first, into locals: loads from qp after a store to met would have to be
