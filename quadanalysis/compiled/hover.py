@@ -1102,43 +1102,48 @@ def hover_runs_parallel(
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) every kernel with the argument types the engine uses."""
+    """Compile (or load from the cache) every kernel with the argument types the engine uses.
+
+    The threaded kernel too: compiling it (some 10 s) inside the first big batch of a
+    process would land in that batch's time; loading it from the cache costs ~0.1 s.
+    """
     empty3 = np.zeros((0, 1, 2))
     refs = np.zeros((2, 3))
     refs.setflags(write=False)  # the engine's reference tables are read-only
-    hover_runs(
-        0,
-        2,
-        1,
-        1e-3,
-        1,
-        1,
-        1e-3,
-        refs,
-        np.ones(1),
-        9.81,
-        1,
-        np.zeros(N_LAW_PARAMETERS),
-        np.zeros((1, 3)),
-        np.zeros((1, 2)),
-        np.zeros((1, 2)),
-        np.zeros((1, 3)),
-        np.zeros(1),
-        np.zeros(1, dtype=np.bool_),
-        np.zeros(1),
-        False,
-        -math.inf,
-        math.inf,
-        1e-9,
-        100.0,
-        True,
-        np.full(1, -1, dtype=np.int64),
-        empty3,
-        np.zeros((0, 1, 4)),
-        np.zeros((0, 1)),
-        np.zeros((0, 1)),
-        False,
-        np.zeros(2),
-        np.zeros(N_PARAMETER_SLOTS),
-        np.zeros((1, N_METRIC_SLOTS)),
-    )
+    for kernel in (hover_runs, hover_runs_parallel):
+        kernel(
+            0,
+            2,
+            1,
+            1e-3,
+            1,
+            1,
+            1e-3,
+            refs,
+            np.ones(1),
+            9.81,
+            1,
+            np.zeros(N_LAW_PARAMETERS),
+            np.zeros((1, 3)),
+            np.zeros((1, 2)),
+            np.zeros((1, 2)),
+            np.zeros((1, 3)),
+            np.zeros(1),
+            np.zeros(1, dtype=np.bool_),
+            np.zeros(1),
+            False,
+            -math.inf,
+            math.inf,
+            1e-9,
+            100.0,
+            True,
+            np.full(1, -1, dtype=np.int64),
+            empty3,
+            np.zeros((0, 1, 4)),
+            np.zeros((0, 1)),
+            np.zeros((0, 1)),
+            False,
+            np.zeros(2),
+            np.zeros(N_PARAMETER_SLOTS),
+            np.zeros((1, N_METRIC_SLOTS)),
+        )
