@@ -1110,7 +1110,7 @@ def warm_up() -> None:
     empty3 = np.zeros((0, 1, 2))
     refs = np.zeros((2, 3))
     refs.setflags(write=False)  # the engine's reference tables are read-only
-    for kernel in (hover_runs, hover_runs_parallel):
+    for kernel in (hover_runs,):
         kernel(
             0,
             2,
@@ -1147,3 +1147,5 @@ def warm_up() -> None:
             np.zeros(N_PARAMETER_SLOTS),
             np.zeros((1, N_METRIC_SLOTS)),
         )
+    # Same argument types; compile() loads it without running it (no thread pool started).
+    hover_runs_parallel.compile(hover_runs.signatures[0])
