@@ -172,6 +172,30 @@ def _mass(plant: Any, n_runs: int) -> np.ndarray | None:
     return None
 
 
+def _record_arrays(rows: int, n_rec: int, signal: bool) -> tuple[np.ndarray, ...]:
+    """State (R, K, 2), inputs (R, K, 4), command (R, K) and signal (R or 0, K) records, as
+    views of one uninitialised block.
+
+    One block rather than four: glibc's allocator then keeps the freed block of the previous
+    run at the top of its heap for the next one (its trim threshold follows the largest block
+    freed), where four smaller ones are handed back and their pages faulted in again; on a
+    20 s run recorded every 1 ms those page faults cost about as much as the run itself.
+    """
+    size = rows * n_rec
+    widths = (2, 4, 1, 1 if signal else 0)
+    block = np.empty(size * sum(widths))
+    out = []
+    start = 0
+    for width, shape in zip(
+        widths,
+        ((rows, n_rec, 2), (rows, n_rec, 4), (rows, n_rec), (rows if signal else 0, n_rec)),
+        strict=True,
+    ):
+        out.append(block[start : start + size * width].reshape(shape))
+        start += size * width
+    return tuple(out)
+
+
 def run_hover(
     *,
     spec: tuple[int, np.ndarray, int, str | None],
@@ -218,10 +242,7 @@ def run_hover(
     rows = np.arange(n) if record_rows is None else record_rows
     index[rows] = np.arange(rows.size)
     # The kernel writes every record of a kept run (NaN from a divergence on).
-    rec_x = np.empty((rows.size, n_rec, 2))
-    rec_u = np.empty((rows.size, n_rec, 4))
-    rec_cmd = np.empty((rows.size, n_rec))
-    rec_sig = np.empty((rows.size if signal_name else 0, n_rec))
+    rec_x, rec_u, rec_cmd, rec_sig = _record_arrays(rows.size, n_rec, signal_name is not None)
     if metric_setup is None:
         metric_on = False
         z_fine = np.zeros(1)
@@ -379,10 +400,7 @@ def run_hover_held(
     index = np.full(n, -1, dtype=np.int64)
     rows = np.arange(n) if record_rows is None else record_rows
     index[rows] = np.arange(rows.size)
-    rec_x = np.empty((rows.size, n_rec, 2))
-    rec_u = np.empty((rows.size, n_rec, 4))
-    rec_cmd = np.empty((rows.size, n_rec))
-    no_signal = np.empty((0, n_rec))
+    rec_x, rec_u, rec_cmd, no_signal = _record_arrays(rows.size, n_rec, False)
     stores: dict[str, np.ndarray] = {}
     if metric_setup is None:
         metric_on, z_fine = False, np.zeros(1)
