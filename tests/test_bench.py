@@ -5,7 +5,8 @@
   trajectory to tolerance (so the comparison is like with like);
 * the MPC replay reproduces the recorded run, its "constraints active" window really has an
   active thrust bound in the QP and its "inactive" window none, the closed form equals OSQP there,
-  and cvxpy solves the same QP (when the optional bench extra is installed).
+  and cvxpy solves the same QP (when the optional bench extra is installed);
+* the speed section's solve_ivp loops and bare compiled loop are the engine's closed loop.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench import bench_mpc, bench_simulation  # noqa: E402
+from bench import bench_mpc, bench_simulation, bench_speed  # noqa: E402
 from bench.common import (  # noqa: E402
     Row,
     Stats,
@@ -226,3 +227,31 @@ def test_driver_accepts_other_result_shapes():
     assert [r.name for r in from_dict.rows] == ["robust thing"]
     assert from_dict.details == {"k": 1} and len(from_list.rows) == 2
     assert from_list.rows[0].stats.median == 1.0 and from_list.rows[0].status == "—"
+
+
+# ---------------------------------------------------------------- speed section (issue 13)
+@pytest.mark.parametrize("name", sorted(bench_speed.LAWS))
+def test_speed_solve_ivp_loop_is_the_engine_loop(name):
+    from scipy.integrate import solve_ivp
+
+    p = QuadParams()
+    t = bench_simulation.time_grid(5.0)
+    rhs, x0 = bench_speed._continuous_rhs(name, p)
+    ivp = solve_ivp(rhs, (0.0, 5.0), x0, t_eval=t, rtol=1e-9, atol=1e-11).y[0]
+    ours = simulate(bench_speed.LAWS[name](p), Step(final=-1.0), 5.0).z
+    # Continuous loop against 1 ms sample-and-hold: a few mm at most, 1 m away from the start.
+    assert np.max(np.abs(ivp - ours)) < 5e-3
+    assert ours[-1] < -0.5
+
+
+def test_speed_bare_loop_is_the_engine_pid_run():
+    pytest.importorskip("numba")
+    p = QuadParams()
+    loop = bench_speed._bare_njit()
+    out = np.empty((5001, 4))
+    pid = bench_speed.LAWS["PID"](p)
+    loop(5000, 1e-3, p.m, p.g, pid.Kp, pid.Ki * 1e-3, pid.Kd, p.hover_thrust, -1.0, out)
+    ours = simulate(bench_speed.LAWS["PID"](p), Step(final=-1.0), 5.0)
+    np.testing.assert_allclose(out[:, 0], ours.z, rtol=0, atol=1e-12)
+    # The engine holds the last sample's U1 over the final record; the bare loop computes one.
+    np.testing.assert_allclose(out[:-1, 2], ours.u1[:-1], rtol=0, atol=1e-9)
