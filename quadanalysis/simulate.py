@@ -1,9 +1,18 @@
 """The sample-and-hold simulation engine and its result type (DESIGN.md section 6).
 
 Each controller runs at its own sample time and its output is held while a fixed-step RK4
-integrates the plant (default step 1 ms). One run is integrated on Python floats (numpy's
-per-call overhead dominates 2-element arrays); a batch of N runs is the same code on arrays of
-shape (N,), one vectorized call.
+integrates the plant (default step 1 ms). Three paths give the same runs:
+
+* compiled kernels (:mod:`quadanalysis.compiled`, numba, optional) for the hover plant with
+  the PID, SMC and open-loop laws, and for the hover plant under any other law sampled slowly
+  (the MPC: its law in Python at its samples, the plant compiled in between);
+* without them, a float loop generated for the same laws (:func:`_run_hover_floats`);
+* and for everything else the generic engine: one run on Python floats (numpy's per-call
+  overhead dominates 2-element arrays), a batch of N runs the same code on arrays of shape
+  (N,), one vectorized call.
+
+Batches can reduce to metrics as they go and keep the traces of chosen runs only
+(``record_runs``, ``metrics``).
 
 A run diverges when the state stops being finite or the altitude error exceeds a bound; it is
 then marked diverged (with the time), frozen, and recorded as NaN from that time on — never
