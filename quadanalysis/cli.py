@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
@@ -144,8 +146,19 @@ def _command_simulate(args: argparse.Namespace) -> int:
     from quadanalysis.simulate import dumps_strict
 
     settings = _load(args.config)
-    if args.csv:
+    to_stdout = args.csv == "-"
+    if to_stdout and args.json:
+        raise UsageError("--csv - and --json both write to stdout; give --csv a file path")
+    if args.csv and not to_stdout:
         _check_output_file("--csv", args.csv)
+    _check_budget(
+        "simulate",
+        settings,
+        controller=args.controller,
+        scenario=args.scenario,
+        duration=args.duration,
+        csv=bool(args.csv),
+    )
     runner = Runner(settings)
     saturate = True if args.saturate else None
     if args.controller == "open-loop":
@@ -181,13 +194,21 @@ def _command_simulate(args: argparse.Namespace) -> int:
         "divergence_time": result.divergence_time,
         "metrics": metrics,
         "solver_failures": result.solver_failures,
+        "measurement_faults": result.measurement_faults,
         "controller_settings": result.controller_settings,
         "vehicle": settings.vehicle.to_dict(),
         "config_hash": settings.hash,
     }
     text = dumps_strict(payload)
+    if to_stdout:
+        # the CSV is the whole of stdout; the outcome is in the exit status
+        sys.stdout.write(result.csv_text())
+        sys.stdout.flush()
+        return 1 if result.diverged else 0
     if args.csv:
-        result.to_csv(args.csv)
+        from quadanalysis.publish import write_output_file
+
+        write_output_file("--csv", args.csv, result.csv_text().encode("utf-8"))
     if args.json:
         print(text)
     else:
@@ -200,21 +221,28 @@ def _command_simulate(args: argparse.Namespace) -> int:
 
 
 def _check_output_file(flag: str, path: str) -> None:
-    """Refuse an output path that cannot be written, before any work is done."""
-    from pathlib import Path
+    """Refuse an output path that cannot be written, before any work: its directory must
+    exist and a file must really be creatable in it (``os.access`` says yes to root)."""
+    from quadanalysis.publish import check_output_file
 
-    target = Path(path)
-    if target.is_dir():
-        raise UsageError(f"{flag}={path!r} is a directory; give a file path")
-    parent = target.parent if str(target.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UsageError(f"{flag}={path!r}: {str(parent)!r} is not a directory")
+    try:
+        check_output_file(flag, path)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def _check_budget(command: str, settings: Any, **options: Any) -> None:
+    """Refuse, before allocating anything, work whose estimate exceeds the resource budget."""
+    from quadanalysis.budget import check_command
+
+    check_command(command, settings, **options)
 
 
 def _command_report(args: argparse.Namespace) -> int:
     from quadanalysis.report import ReportError, build_report
 
     config = _load(args.config)
+    _check_budget("report", config)
     formats = ("html", "pdf") if args.format == "both" else (args.format,)
     try:
         outcome = build_report(config, args.out, formats=formats, progress=_progress(args.quiet))
@@ -240,7 +268,9 @@ def _command_stability(args: argparse.Namespace) -> int:
     from quadanalysis.simulate import dumps_strict
     from quadanalysis.stability import stability_summary
 
-    summary = stability_summary(_load(args.config))
+    settings = _load(args.config)
+    _check_budget("stability", settings)
+    summary = stability_summary(settings)
     print(dumps_strict(summary) if args.json else format_stability_table(summary))
     return 0
 
@@ -250,6 +280,7 @@ def _command_robustness(args: argparse.Namespace) -> int:
     from quadanalysis.simulate import dumps_strict
 
     config = _load(args.config)
+    _check_budget("robustness", config, samples=args.samples)
     campaign = robustness.run_campaign(
         config, samples=args.samples, progress=_progress(args.quiet or args.json)
     )
@@ -266,24 +297,104 @@ _COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status.
+
+    0 success; 1 a diverged run, a failed report part or an error writing output; 2 bad
+    input (a flag, a config value, a resource estimate over the budget, an unusable output
+    path); 128 + N on signal N (130 SIGINT, 143 SIGTERM, 129 SIGHUP), after the clean-up;
+    141 when stdout is a pipe closed by its reader (``| head``), quietly.
+    Every error is one line on stderr. Warnings (numpy, matplotlib) are collected: they never
+    appear with an error or under ``--quiet`` / ``--json``; otherwise they are listed after
+    the output, one line each.
+    """
+    from quadanalysis.interrupts import Interrupted, handle_signals
+
+    caught: list[warnings.WarningMessage] = []
+    quiet = True
+    status = EXIT_USAGE
+    try:
+        with handle_signals(), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            status, quiet = _run(argv)
+    except Interrupted as interrupt:
+        _error_line(f"interrupted by {interrupt.name}")
+        return interrupt.exit_status
+    except KeyboardInterrupt:  # raised by something else than our handler
+        _error_line("interrupted")
+        return 130
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+    if status in (0, 1) and not quiet:
+        _show_warnings(caught)
+    return status
+
+
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool cut off by `head`
+
+
+def _run(argv: Sequence[str] | None) -> tuple[int, bool]:
+    """The command's exit status, and whether warnings must stay unshown."""
     from quadanalysis.config import ConfigError
     from quadanalysis.controllers.base import ControllerConfigError
     from quadanalysis.simulate import SimulationError
 
+    quiet = True
     try:
         args = build_parser().parse_args(argv)
-        return _COMMANDS[args.command](args)
+        quiet = bool(getattr(args, "quiet", False) or getattr(args, "json", False))
+        quiet = quiet or getattr(args, "csv", None) == "-"
+        status = _COMMANDS[args.command](args)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handlers below
+        return status, quiet
     except (UsageError, ConfigError, ControllerConfigError, SimulationError) as error:
-        print(f"quadanalysis: error: {_one_line(error)}", file=sys.stderr)
-        return EXIT_USAGE
+        _error_line(f"error: {_one_line(error)}")
     except ValueError as error:
         # Validation errors of the library (parameters, references, output paths).
-        print(f"quadanalysis: error: {_one_line(error)}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("quadanalysis: interrupted", file=sys.stderr)
-        return 130
+        _error_line(f"error: {_one_line(error)}")
+    except MemoryError:
+        _error_line(
+            "error: out of memory; the settings need more than this machine gives "
+            "(see 'Resource budget' in README.md: lower the sizes, or the budget)"
+        )
+    except RecursionError:
+        _error_line("error: input nested too deeply")
+    except OSError as error:
+        if isinstance(error, BrokenPipeError):
+            raise
+        where = f" ({error.filename})" if error.filename else ""
+        _error_line(f"error: {error.strerror or error}{where}")
+        return 1, True
+    return EXIT_USAGE, True
+
+
+def _error_line(text: str) -> None:
+    try:
+        print(f"quadanalysis: {text}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # stderr closed: nothing more can be said
+        pass
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not complain."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def _show_warnings(caught: list[warnings.WarningMessage], limit: int = 5) -> None:
+    seen: list[str] = []
+    for item in caught:
+        text = f"{item.category.__name__}: {_one_line(item.message)}"
+        if text not in seen:
+            seen.append(text)
+    for text in seen[:limit]:
+        _error_line(f"warning: {text}")
+    if len(seen) > limit:
+        _error_line(f"warning: and {len(seen) - limit} more")
 
 
 def _one_line(error: BaseException) -> str:

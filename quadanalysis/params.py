@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["QuadParams", "PRESETS", "PARAMETER_SOURCES"]
+__all__ = ["QuadParams", "PRESETS", "PARAMETER_RANGES", "PARAMETER_SOURCES", "U1_MAX_HOVER_RATIO"]
 
 #: Where each parameter value of the default (OS4) set comes from. "paper" means the paper itself.
 PARAMETER_SOURCES: dict[str, str] = {
@@ -43,6 +43,29 @@ PARAMETER_UNITS: dict[str, tuple[str, str]] = {
     "d": ("drag factor", "N m s^2"),
     "U1_max": ("maximum collective thrust", "N"),
 }
+
+
+#: Allowed range of each field (SI units, bounds included). Far wider than any multirotor
+#: (a 1 g micro-drone to a 10 t cargo vehicle), and narrow enough that every derived quantity
+#: (m g, 2 m g, 1/m, the MPC's Δt²/m, the LQR's Riccati equation, a1..b3) stays finite and
+#: well scaled in double precision: at m = 1e308 the thrust limit 2 m g overflows, at
+#: m = 1e-300 the MPC's prediction matrices do.
+PARAMETER_RANGES: dict[str, tuple[float, float]] = {
+    "m": (1e-3, 1e4),
+    "g": (0.1, 100.0),
+    "l": (1e-3, 100.0),
+    "Ixx": (1e-9, 1e6),
+    "Iyy": (1e-9, 1e6),
+    "Izz": (1e-9, 1e6),
+    "Jr": (0.0, 1e3),
+    "b": (1e-12, 1e2),
+    "d": (1e-14, 1e2),
+}
+
+#: U1_max may be at most this many times the hover thrust m g.
+U1_MAX_HOVER_RATIO = 1000.0
+
+_RANGE_REASON = "the range in which the model stays finite and well scaled"
 
 
 @dataclass(frozen=True)
@@ -76,7 +99,9 @@ class QuadParams:
     Raises
     ------
     ValueError
-        If any value is non-finite or out of range; the message names the field and value.
+        If any value is not a number, not finite, not positive (``Jr``: negative), outside
+        :data:`PARAMETER_RANGES`, or ``U1_max`` not in (m g, 1000 m g]; the message names the
+        field, the value and the allowed range.
     """
 
     m: float = 0.65
@@ -101,9 +126,13 @@ class QuadParams:
                     f"vehicle parameter {f.name}={value!r} is not a number "
                     f"({PARAMETER_UNITS[f.name][0]}, {PARAMETER_UNITS[f.name][1]})"
                 )
-            if not math.isfinite(value):
+            try:
+                number = float(value)
+            except OverflowError:  # an integer beyond any float
+                number = math.inf
+            if not math.isfinite(number):
                 raise ValueError(f"vehicle parameter {f.name}={value!r} must be finite")
-            object.__setattr__(self, f.name, float(value))
+            object.__setattr__(self, f.name, number)
         for name in ("m", "g", "l", "Ixx", "Iyy", "Izz", "b", "d"):
             value = getattr(self, name)
             if value <= 0.0:
@@ -113,12 +142,26 @@ class QuadParams:
                 )
         if self.Jr < 0.0:
             raise ValueError(f"vehicle parameter Jr={self.Jr!r} must be non-negative (kg m^2)")
+        for name, (low, high) in PARAMETER_RANGES.items():
+            value = getattr(self, name)
+            if value is not None and not (low <= value <= high):
+                raise ValueError(
+                    f"vehicle parameter {name}={value!r} is out of range: must be in "
+                    f"[{low:g}, {high:g}] {PARAMETER_UNITS[name][1]} "
+                    f"({PARAMETER_UNITS[name][0]}; {_RANGE_REASON})"
+                )
         if self.U1_max is None:
             object.__setattr__(self, "U1_max", 2.0 * self.m * self.g)
         elif self.U1_max <= self.m * self.g:
             raise ValueError(
                 f"vehicle parameter U1_max={self.U1_max!r} must exceed the hover thrust "
                 f"m*g={self.m * self.g:.6g} N"
+            )
+        elif self.U1_max > U1_MAX_HOVER_RATIO * self.m * self.g:
+            raise ValueError(
+                f"vehicle parameter U1_max={self.U1_max!r} is out of range: must be at most "
+                f"{U1_MAX_HOVER_RATIO:g} times the hover thrust m*g={self.m * self.g:.6g} N "
+                f"({_RANGE_REASON})"
             )
 
     # Derived coefficients, Bouabdallah's notation used in the paper's eqs (8)-(10).

@@ -17,8 +17,6 @@ import concurrent.futures
 import math
 import multiprocessing
 import os
-import shutil
-import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -35,7 +33,9 @@ from quadanalysis.figures.study_figures import (
     plan_figures,
 )
 from quadanalysis.figures.style import figure_bytes
+from quadanalysis.interrupts import stop_workers, worker_initializer
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
+from quadanalysis.publish import OutputDirectory
 from quadanalysis.settings import Settings
 from quadanalysis.simulate import dumps_strict
 from quadanalysis.study import ROBUSTNESS_HIDDEN_KEYS, RUN_SCENARIOS, Study, error_text, run_study
@@ -60,6 +60,7 @@ __all__ = [
     "render_html",
     "render_pdf",
     "build_report",
+    "report_files",
     "format_number",
     "templates_dir",
 ]
@@ -339,7 +340,9 @@ def _start_pool() -> concurrent.futures.Executor | None:
     started."""
     try:
         return concurrent.futures.ProcessPoolExecutor(
-            max_workers=2, mp_context=multiprocessing.get_context("spawn")
+            max_workers=2,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=worker_initializer,
         )
     except (OSError, RuntimeError, ImportError):
         return None
@@ -377,9 +380,12 @@ def collect(
         planned = plan_figures(study)
         rendering.draw(planned)
         entries, images = rendering.finish([p.key for p in planned])
-    finally:
+    except BaseException:
         if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+            stop_workers(pool)  # an interrupt must not wait for the running tasks
+        raise
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
     return results_data(study, entries), images
 
 
@@ -530,25 +536,6 @@ def render_pdf(html: str) -> bytes:
 # --------------------------------------------------------------------------------------------
 
 
-def _validate_out_dir(out_dir: str | os.PathLike) -> Path:
-    if isinstance(out_dir, str) and not out_dir.strip():
-        raise ValueError("out_dir='' is invalid: give a directory path")
-    path = Path(out_dir).absolute()
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"out_dir={str(out_dir)!r} is invalid: it exists and is not a directory")
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ValueError(
-            f"out_dir={str(out_dir)!r} is invalid: its parent {str(parent)!r} cannot be "
-            f"created ({error.strerror or error})"
-        ) from None
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"out_dir={str(out_dir)!r} is invalid: {str(parent)!r} is not writable")
-    return path
-
-
 def _validate_formats(formats: Iterable[str]) -> tuple[str, ...]:
     if isinstance(formats, str):
         formats = (formats,)
@@ -557,26 +544,6 @@ def _validate_formats(formats: Iterable[str]) -> tuple[str, ...]:
     if bad or not formats:
         raise ValueError(f"formats={formats!r} is invalid: choose one or both of 'html', 'pdf'")
     return formats
-
-
-def _write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as stream:
-        stream.write(data)
-
-
-def _publish(staging: Path, out: Path, files: list[str], stale: Iterable[str]) -> None:
-    """Move ``files`` (relative paths) from ``staging`` into ``out``, one os.replace each.
-
-    The report HTML goes last so that it never points at figures that are not yet there.
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    for name in files:
-        target = out / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(staging / name, target)
-    for name in stale:
-        (out / name).unlink(missing_ok=True)
 
 
 def build_report(
@@ -609,74 +576,71 @@ def build_report(
     Raises
     ------
     ValueError
-        ``out_dir`` exists and is not a directory, or its parent cannot be created, or
-        ``formats`` is not a subset of {"html", "pdf"}. Nothing is written.
+        ``formats`` is not a subset of {"html", "pdf"}, or ``out_dir`` is refused by
+        :class:`~quadanalysis.publish.OutputDirectory` (a file, not writable, its parent
+        cannot be created, ...). Nothing is written.
     PDFBackendError
         "pdf" was asked for but weasyprint/Pango cannot be loaded. ``report.html`` (written
         even if only "pdf" was asked for), ``results.json`` and the figures are written first;
-        a previous ``report.pdf`` is removed, since it would no longer match.
+        a previous ``report.pdf`` is gone, since it would no longer match.
     ReportError
         ``SOURCE_DATE_EPOCH`` is set but not an integer.
 
     Notes
     -----
-    Everything is built in a temporary directory beside ``out_dir`` and moved into place file
-    by file with :func:`os.replace` only after every step succeeded, so an exception or an
-    interrupt during the build leaves the previous report untouched. Figure files in
-    ``out_dir/figures`` that this build did not produce are removed.
+    Written and published by :mod:`quadanalysis.publish`: ``out_dir`` is checked and a
+    staging directory beside it created before any work; the files are written there and the
+    two directories swapped as a whole, so an exception or a signal at any moment leaves
+    ``out_dir`` the complete previous report or the complete new one. The directory then
+    holds this build's files only, plus the files no build of ours wrote (kept).
     """
-    out = _validate_out_dir(out_dir)
     formats = _validate_formats(formats)
-    results, figures = collect(config, progress)
-    _call(progress, "render HTML")
-    html = render_html(results, figures)
-    pdf_bytes: bytes | None = None
-    pdf_error: PDFBackendError | None = None
-    if "pdf" in formats:
-        _call(progress, "render PDF")
-        try:
-            pdf_bytes = render_pdf(html)
-        except PDFBackendError as error:
-            pdf_error = error
-
-    _call(progress, "write files")
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.build-", dir=out.parent))
-    try:
-        files: list[str] = []
-        for key in sorted(figures):
-            for kind in FIGURE_FILE_KINDS:
-                name = f"figures/{key}.{kind}"
-                _write(staging / name, figures[key][kind])
-                files.append(name)
-        _write(staging / "results.json", (dumps_strict(results) + "\n").encode("utf-8"))
-        files.append("results.json")
-        if pdf_bytes is not None:
-            _write(staging / "report.pdf", pdf_bytes)
-            files.append("report.pdf")
-        if "html" in formats or pdf_error is not None:
-            _write(staging / "report.html", html.encode("utf-8"))
-            files.append("report.html")
-        old_figures = out / "figures"
-        stale = []
-        if old_figures.is_dir():
-            stale = [
-                f"figures/{p.name}"
-                for p in sorted(old_figures.iterdir())
-                if p.suffix in (".svg", ".png") and f"figures/{p.name}" not in files
-            ]
-        if pdf_error is not None:
-            stale.append("report.pdf")
-        for name in files:
-            os.chmod(staging / name, 0o644)
-        _publish(staging, out, files, stale)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    target = OutputDirectory(out_dir)  # checked before any work
+    with target.staging() as stage:  # created now: the probe that the parent is writable
+        results, figures = collect(config, progress)
+        _call(progress, "render HTML")
+        html = render_html(results, figures)
+        pdf_bytes: bytes | None = None
+        pdf_error: PDFBackendError | None = None
+        if "pdf" in formats:
+            _call(progress, "render PDF")
+            try:
+                pdf_bytes = render_pdf(html)
+            except PDFBackendError as error:
+                pdf_error = error
+        _call(progress, "write files")
+        files = report_files(results, figures, html, pdf_bytes, "html" in formats)
+        published = stage.publish(files)
     if pdf_error is not None:
         raise pdf_error
     summary = results["summary"]
     return {
-        "out_dir": out,
-        "files": [out / name for name in files],
+        "out_dir": target.path,
+        "files": published,
         "failed_sections": summary["failed_sections"],
         "failed_figures": summary["failed_figures"],
     }
+
+
+def report_files(
+    results: dict[str, Any],
+    figures: dict[str, dict[str, bytes]],
+    html: str,
+    pdf: bytes | None,
+    with_html: bool,
+) -> dict[str, bytes]:
+    """The files of one build, relative path → bytes, in publishing order.
+
+    ``report.html`` is written when asked for, and also when the PDF was asked for but could
+    not be rendered (so that the build still leaves a readable report).
+    """
+    files: dict[str, bytes] = {}
+    for key in sorted(figures):
+        for kind in FIGURE_FILE_KINDS:
+            files[f"figures/{key}.{kind}"] = figures[key][kind]
+    files["results.json"] = (dumps_strict(results) + "\n").encode("utf-8")
+    if pdf is not None:
+        files["report.pdf"] = pdf
+    if with_html or pdf is None:
+        files["report.html"] = html.encode("utf-8")
+    return files

@@ -220,6 +220,11 @@ class SimulationResult:
     peak_thrust, control_total_variation, time_at_limit : float or ndarray (N,)
         Accumulated at every controller sample (exact, whatever the record step): max U1 (N),
         Σ|ΔU1| (N), time with U1 at a thrust limit (s).
+    solver_failures : int or ndarray (N,)
+        Controller samples whose QP was not solved (MPC).
+    measurement_faults : int or ndarray (N,)
+        Controller samples whose measurement was not finite (a sensor fault: the controller
+        held its last finite measurement; :mod:`quadanalysis.controllers.base`).
     """
 
     t: np.ndarray
@@ -245,6 +250,7 @@ class SimulationResult:
     thrust_limits: tuple[float, float] | None
     scenario: str = ""
     solver_failures: Any = 0
+    measurement_faults: Any = 0
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -311,6 +317,7 @@ class SimulationResult:
             thrust_limits=self.thrust_limits,
             scenario=self.scenario,
             solver_failures=int(pick(np.asarray(self.solver_failures))),
+            measurement_faults=int(pick(np.asarray(self.measurement_faults))),
             extra=dict(self.extra),
         )
 
@@ -342,14 +349,18 @@ class SimulationResult:
         """Write the single run's time series as CSV (written to a temporary file, then moved
         into place). Columns: t, z, z_dot, altitude, z_ref, z_ref_dot, z_ref_ddot, U1,
         U1_commanded, then the other states and controller signals."""
+        path = Path(path)
+        _atomic_write_text(path, self.csv_text())
+        return path
+
+    def csv_text(self) -> str:
+        """The CSV that :meth:`to_csv` writes, as text (header line, one line per record)."""
         columns = self.columns()
         names = list(columns)
         data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
-        path = Path(path)
         lines = [",".join(names)]
         lines.extend(",".join(_format_float(v) for v in row) for row in data)
-        _atomic_write_text(path, "\n".join(lines) + "\n")
-        return path
+        return "\n".join(lines) + "\n"
 
     def summary(self) -> dict[str, Any]:
         """Flags and accumulated figures (no time series), JSON-ready."""
@@ -363,6 +374,7 @@ class SimulationResult:
                 "control_total_variation": self.control_total_variation,
                 "time_at_limit": self.time_at_limit,
                 "solver_failures": self.solver_failures,
+                "measurement_faults": self.measurement_faults,
                 "plant": self.plant,
                 "plant_step": self.plant_step,
                 "controller_step": self.controller_step,
@@ -519,6 +531,11 @@ def simulate(
         batch_size = x0.shape[0]
     if batch_size is not None and (not isinstance(batch_size, int) or batch_size < 1):
         raise SimulationError(f"batch_size={batch_size!r} is invalid: must be an integer >= 1")
+    from quadanalysis.budget import guard_simulation  # before anything is allocated
+
+    guard_simulation(n_steps, rec_ratio, batch_size, n_states,
+                     (f"duration={duration!r}", f"plant_step={plant_step!r}",
+                      f"record_step={record_step!r}"))  # fmt: skip
 
     n_ctrl = n_steps // ctrl_ratio + 1
     t_ctrl = np.arange(n_ctrl) * controller.sample_time
@@ -564,8 +581,14 @@ def simulate(
         thrust_limits=limits,
         scenario=scenario,
         solver_failures=getattr(controller, "solver_failures", 0),
+        measurement_faults=_copy_count(getattr(controller, "measurement_faults", 0)),
         **recorded,
     )
+
+
+def _copy_count(value: Any) -> Any:
+    """A controller's count as the result keeps it (the controller's is reset next run)."""
+    return value.copy() if isinstance(value, np.ndarray) else int(value)
 
 
 def _check_positive(name: str, value: Any) -> None:
@@ -599,6 +622,7 @@ def _run_single(
     ctrl_dt = plant_step * ctrl_ratio
     attitude = controller.attitude if plant.uses_attitude_inputs() else None
     step, measure, law = plant.step, plant.measure, controller.altitude_thrust
+    z_index = plant.z_index
     states: list[tuple] = []
     inputs: list[tuple] = []
     commanded: list[float] = []
@@ -619,8 +643,9 @@ def _run_single(
         if k % ctrl_ratio == 0 and k < n_steps or k == 0:
             j = k // ctrl_ratio
             z, z_dot, phi, theta = measure(x)
-            error = z - z_refs[j]
-            # sum(x) is non-finite as soon as one component is (inf − inf gives NaN).
+            # The true state decides divergence; a non-finite measurement is a sensor fault
+            # that the controller handles. sum(x) is non-finite as soon as one component is.
+            error = x[z_index] - z_refs[j]
             if not (abs(error) <= bound and isfinite(sum(x))):
                 diverged, divergence_time = True, t
                 break
@@ -643,7 +668,7 @@ def _run_single(
         elif k % rec_ratio == 0 or k == n_steps:
             # Between controller samples, check what gets recorded and the final state as well:
             # no record beyond the bound (or non-finite) is kept as if fine.
-            if not (abs(measure(x)[0] - z_refs[k // ctrl_ratio]) <= bound and isfinite(sum(x))):
+            if not (abs(x[z_index] - z_refs[k // ctrl_ratio]) <= bound and isfinite(sum(x))):
                 diverged, divergence_time = True, t
                 break
         if k % rec_ratio == 0:
@@ -727,7 +752,8 @@ def _run_batch(
                 j = k // ctrl_ratio
                 z, z_dot, phi, theta = plant.measure(x)
                 finite = np.logical_and.reduce([np.isfinite(v) for v in x])
-                bad = ~((np.abs(z - z_refs[j]) <= bound) & finite) & ~diverged
+                # the true state decides, as in _run_single
+                bad = ~((np.abs(x[plant.z_index] - z_refs[j]) <= bound) & finite) & ~diverged
                 if bad.any():
                     diverged |= bad
                     divergence_time[bad] = t
@@ -759,7 +785,7 @@ def _run_batch(
                     at_limit = at_limit + np.where(hit & live, ctrl_dt, 0.0)
             elif k % rec_ratio == 0 or k == n_steps:
                 # As in _run_single: check recorded and final states between controller samples.
-                z = plant.measure(x)[0]
+                z = x[plant.z_index]
                 finite = np.logical_and.reduce([np.isfinite(v) for v in x])
                 bad = ~((np.abs(z - z_refs[k // ctrl_ratio]) <= bound) & finite) & ~diverged
                 if bad.any():

@@ -88,6 +88,8 @@ class RunRecord:
     divergence_time : float or None
         s.
     solver_failures : int
+    measurement_faults : int
+        Controller samples with a non-finite measurement (sensor faults, held over).
     chattering : bool
         The thrust reverses more than 50 times a second.
     thrust_limits : list or None
@@ -105,6 +107,7 @@ class RunRecord:
     diverged: bool = False
     divergence_time: float | None = None
     solver_failures: int = 0
+    measurement_faults: int = 0
     chattering: bool = False
     thrust_limits: Any = None
     controller_step: float | None = None
@@ -121,6 +124,7 @@ class RunRecord:
             "diverged": self.diverged,
             "divergence_time": self.divergence_time,
             "solver_failures": self.solver_failures,
+            "measurement_faults": self.measurement_faults,
             "chattering": self.chattering,
             "thrust_limits": self.thrust_limits,
             "controller_step": self.controller_step,
@@ -312,6 +316,7 @@ def _record(result: SimulationResult) -> RunRecord:
         diverged=bool(result.diverged),
         divergence_time=summary["divergence_time"],
         solver_failures=summary["solver_failures"],
+        measurement_faults=summary["measurement_faults"],
         chattering=is_chattering(result),
         thrust_limits=summary["thrust_limits"],
         controller_step=summary["controller_step"],

@@ -316,13 +316,14 @@ def test_fallback_is_the_clipped_closed_form_and_is_counted():
     assert ctrl.solver_failures == failures
 
 
-def test_non_finite_measurement_gives_nan_not_a_made_up_thrust():
+def test_non_finite_measurement_is_held_not_a_solver_failure():
+    # A NaN measurement is a sensor fault (controllers.base): the last finite one is held.
     ctrl = MPC(P)
     ctrl.altitude_thrust(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0)
     u = ctrl.altitude_thrust(0.05, math.nan, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0)
-    assert math.isnan(u)
-    assert ctrl.solver_failures == 1
-    assert ctrl.signals()["solver_status"] != STATUS_SOLVED
+    assert math.isfinite(u)
+    assert ctrl.solver_failures == 0 and ctrl.measurement_faults == 1
+    assert ctrl.signals()["solver_status"] == STATUS_SOLVED
 
 
 # ----------------------------------------------------------------------------- parameters

@@ -16,7 +16,7 @@ import pytest
 from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
 
 import quadanalysis.provenance as provenance_module
-from quadanalysis import report
+from quadanalysis import publish, report
 from quadanalysis.config import load_config, parse_config
 from quadanalysis.report import (
     FIGURE_MANIFEST,
@@ -336,7 +336,7 @@ def test_failed_build_leaves_previous_report(tmp_path, cached_collect, monkeypat
         monkeypatch.setattr(report, "render_pdf", boom)
     else:
         calls = {"n": 0}
-        original = report._write
+        original = publish._write_file
 
         def boom(path, data):
             calls["n"] += 1
@@ -344,7 +344,7 @@ def test_failed_build_leaves_previous_report(tmp_path, cached_collect, monkeypat
                 raise KeyboardInterrupt
             original(path, data)
 
-        monkeypatch.setattr(report, "_write", boom)
+        monkeypatch.setattr(publish, "_write_file", boom)
     with pytest.raises((RuntimeError, KeyboardInterrupt)):
         build_report(load_config(None), out)
     assert _snapshot(out) == before

@@ -16,10 +16,22 @@ Two entry points:
 
 A controller keeps internal state (integrator, previous input). ``reset(batch_size)`` clears it
 and fixes whether the next calls are one run (``None``) or a batch of ``batch_size`` runs.
+
+Sensor faults. A non-finite measurement (NaN or ±inf in z, ż, φ or θ) is a sensor fault, not
+a state of the vehicle: the laws of this package (PID, MPC, SMC, LQR) replace each non-finite
+component by its last finite value and go on, so one bad sample never poisons an integrator,
+a previous-measurement difference or a QP. Before the first finite value the fallback is the
+reference (z_d, ż_d: zero error, the law holds its hover-like output) and a level attitude
+(φ = θ = 0). Each sample with at least one non-finite component counts once in
+``measurement_faults`` (an int, or an (N,) int array for a batch; reset by ``reset``), which
+the engine copies into the result; the law recovers by itself as soon as the measurements are
+finite again. The engine does not count a non-finite *measurement* as divergence (only a
+non-finite state or an error beyond the bound).
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -115,6 +127,62 @@ class AltitudeController(ABC):
         """Collective thrust U1, N, for the measured z (m, down), ż (m/s), φ, θ (rad) and the
         reference z_d (m), ż_d (m/s), z̈_d (m/s²). Floats or (N,) arrays; advances the
         controller's internal state by one sample."""
+
+    # ------------------------------------------------------------------ sensor faults
+    #: Samples with a non-finite measurement since the last reset (module docstring).
+    measurement_faults: Scalar = 0
+
+    def _reset_measurements(self, batch_size: int | None) -> None:
+        """Forget the held measurement and zero the fault count (call from ``reset``)."""
+        self.measurement_faults = 0 if batch_size is None else np.zeros(batch_size, dtype=int)
+        self._held: tuple | None = None
+
+    def _measured(
+        self, z: Scalar, z_dot: Scalar, phi: Scalar, theta: Scalar, z_d: Scalar, z_d_dot: Scalar
+    ) -> tuple[Scalar, Scalar, Scalar, Scalar]:
+        """(z, ż, φ, θ) with every non-finite component replaced by its last finite value
+        (module docstring); counts the faulty samples in ``measurement_faults``."""
+        if self.batch_size is None:
+            total = z + z_dot + phi + theta
+            if total - total == 0.0:  # all finite: NaN and inf make it NaN (the hot path)
+                self._held = (z, z_dot, phi, theta)
+                return z, z_dot, phi, theta
+        else:
+            # one dot product sees a NaN or inf in either vector (0·inf is NaN too)
+            check = np.dot(z, z_dot)
+            if np.ndim(phi) or np.ndim(theta):
+                shape = np.shape(z)
+                check = check + np.dot(np.broadcast_to(phi, shape), np.broadcast_to(theta, shape))
+            else:
+                check = check + phi + theta
+            if check - check == 0.0:
+                self._held = (z, z_dot, phi, theta)
+                return z, z_dot, phi, theta
+        return self._hold(z, z_dot, phi, theta, z_d, z_d_dot)
+
+    def _hold(self, z, z_dot, phi, theta, z_d, z_d_dot):
+        held = self._held
+        if held is None:
+            held = (z_d, z_d_dot, 0.0, 0.0)
+        values = (z, z_dot, phi, theta)
+        if self.batch_size is None:
+            finite = [math.isfinite(v) for v in values]
+            clean = tuple(v if ok else h for v, ok, h in zip(values, finite, held, strict=True))
+            if not all(finite):  # else only the sum overflowed: large but finite values
+                self.measurement_faults += 1
+        else:
+            shape = np.shape(z)
+            bad = np.zeros(shape, dtype=bool)
+            cleaned = []
+            for value, previous in zip(values, held, strict=True):
+                value = np.broadcast_to(np.asarray(value, dtype=float), shape)
+                finite = np.isfinite(value)
+                bad |= ~finite
+                cleaned.append(np.where(finite, value, np.broadcast_to(previous, shape)))
+            self.measurement_faults = self.measurement_faults + bad
+            clean = tuple(cleaned)
+        self._held = clean
+        return clean
 
     def signals(self) -> dict[str, Scalar]:
         """Internal signals of the last call worth recording (for example ``s`` of the SMC,

@@ -204,9 +204,11 @@ class LQR(AltitudeController):
 
     def reset(self, batch_size: int | None = None) -> None:
         self.batch_size = batch_size
+        self._reset_measurements(batch_size)
         self._sum: Scalar = 0.0 if batch_size is None else np.zeros(batch_size)
 
     def altitude_thrust(self, t, z, z_dot, phi, theta, z_d, z_d_dot, z_d_ddot):
+        z, z_dot, phi, theta = self._measured(z, z_dot, phi, theta, z_d, z_d_dot)
         error = z - z_d
         error_sum = self._sum
         u = self._k_error * error + self._k_rate * (z_dot - z_d_dot) + self._k_sum * error_sum

@@ -425,11 +425,13 @@ class MPC(AltitudeController):
     -----
     Solver status policy: ``OSQP_SOLVED`` and ``OSQP_SOLVED_INACCURATE`` are accepted (the
     latter satisfies OSQP's relaxed tolerances, far below what matters for a thrust in N,
-    and is counted in ``solver_inaccurate``). Any other status, a non-finite measurement or
+    and is counted in ``solver_inaccurate``). Any other status, a non-finite move or
     an input outside the bounds (which would make l > u) is a failure: it is counted in
     ``solver_failures``, its code is reported by :meth:`signals`, and the fallback is the
     closed-form move clipped to ±du_max and then U1 clipped to [0, U1_max]. A non-finite
-    measurement gives a NaN thrust (reported as OSQP_UNSOLVED), never a made-up one.
+    measurement is a sensor fault, not a solver failure: the last finite measurement is held
+    (Δx_m = 0 for that sample), the sample is counted in ``measurement_faults`` and the QP is
+    solved as usual (:mod:`quadanalysis.controllers.base`).
     With ``constrain_thrust`` the applied U1 is always clipped to [0, U1_max] (this removes
     OSQP's tolerance-level violations, about 1e-8 N), and with ``du_max`` the move to
     ±du_max.
@@ -615,6 +617,7 @@ class MPC(AltitudeController):
                 "batch_size", batch_size, 1, "must be None or an integer >= 1"
             )
         self.batch_size = batch_size
+        self._reset_measurements(batch_size)
         self._first = True
         hover = self._hover
         if batch_size is None:
@@ -683,8 +686,10 @@ class MPC(AltitudeController):
 
         Floats (one run) or arrays of shape (N,) (a batch), as set by :meth:`reset`.
         φ, θ and the reference derivatives are not used (hover design, set-point held over
-        the horizon unless ``preview``).
+        the horizon unless ``preview``). A non-finite measurement is held (sensor faults,
+        :mod:`quadanalysis.controllers.base`).
         """
+        z, z_dot, phi, theta = self._measured(z, z_dot, phi, theta, z_d, z_d_dot)
         if self.batch_size is not None:
             return self._batch_step(t, z, z_dot, z_d)
         if self._first:
@@ -822,7 +827,7 @@ class MPC(AltitudeController):
 
         ``solver_status`` is OSQP's ``status_val`` (1 solved, 2 solved inaccurate, others
         failures, see ``osqp.SolverStatus``); 11 (unsolved) before the first call or when
-        the solver was not called (non-finite measurement).
+        the solver was not called (a non-finite move or previous input).
         """
         out: dict[str, Scalar] = {"delta_U1": self._du}
         if self.solver == "osqp":

@@ -105,6 +105,7 @@ class PID(AltitudeController):
 
     def reset(self, batch_size: int | None = None) -> None:
         self.batch_size = batch_size
+        self._reset_measurements(batch_size)
         zero: Scalar = 0.0 if batch_size is None else np.zeros(batch_size)
         self._integral = zero  # the integral term Ki ∫e dt, N
         self._filtered_derivative: Scalar = None
@@ -112,6 +113,7 @@ class PID(AltitudeController):
         self._hover = self.params.hover_thrust  # m g, N (cached: this is the hot path)
 
     def altitude_thrust(self, t, z, z_dot, phi, theta, z_d, z_d_dot, z_d_ddot):
+        z, z_dot, phi, theta = self._measured(z, z_dot, phi, theta, z_d, z_d_dot)
         error = z - z_d
         error_rate = z_dot - z_d_dot
         if self.derivative_filter is not None:

@@ -105,6 +105,7 @@ class SMC(AltitudeController):
 
     def reset(self, batch_size: int | None = None) -> None:
         self.batch_size = batch_size
+        self._reset_measurements(batch_size)
         self._s: Scalar = 0.0 if batch_size is None else np.zeros(batch_size)
 
     def switch(self, s: Scalar) -> Scalar:
@@ -119,6 +120,7 @@ class SMC(AltitudeController):
         return math.tanh(ratio) if isinstance(ratio, float) else np.tanh(ratio)
 
     def altitude_thrust(self, t, z, z_dot, phi, theta, z_d, z_d_dot, z_d_ddot):
+        z, z_dot, phi, theta = self._measured(z, z_dot, phi, theta, z_d, z_d_dot)
         error = z - z_d
         error_rate = z_dot - z_d_dot
         s = error_rate + self.c * error

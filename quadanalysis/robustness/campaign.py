@@ -391,6 +391,7 @@ def split_result(
         "control_total_variation": rows(result.control_total_variation),
         "time_at_limit": rows(result.time_at_limit),
         "solver_failures": rows(result.solver_failures),
+        "measurement_faults": rows(result.measurement_faults),
         "extra": dict(result.extra),
     }
     if controller is not None:

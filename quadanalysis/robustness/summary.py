@@ -225,8 +225,11 @@ def _theory(runner: Runner) -> dict[str, Any]:
         "thrust_capacity_mass_ratio": vehicle.U1_max / (m * g),
         "smc_disturbance_force": smc.Ka * m,
         "smc_mass_ratio": (smc.Ka + g) / g,
-        "pid_mass_bound": pid.Kd * pid.Kp / pid.Ki,
-        "pid_motor_lag_bound": (pid.Kp * pid.Kd - pid.Ki * m) / pid.Kp**2,
+        # Ki = 0 (a PD law) has no mass bound; Kp = 0 no lag bound of this form
+        "pid_mass_bound": pid.Kd * pid.Kp / pid.Ki if pid.Ki > 0 else math.inf,
+        "pid_motor_lag_bound": (
+            (pid.Kp * pid.Kd - pid.Ki * m) / pid.Kp**2 if pid.Kp > 0 else math.nan
+        ),
         "notes": {
             "thrust_capacity_force": "N: largest constant force any controller can hold "
             "against with 0 <= U1 <= U1_max (U1_max - m g)",

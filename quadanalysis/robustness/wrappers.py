@@ -58,6 +58,11 @@ class ControllerWrapper(AltitudeController):
         """The inner controller's solver failure count (MPC), else 0."""
         return getattr(self.inner, "solver_failures", 0)
 
+    @property
+    def measurement_faults(self) -> Any:
+        """The inner controller's count of non-finite measurements (sensor faults)."""
+        return getattr(self.inner, "measurement_faults", 0)
+
     def reset(self, batch_size: int | None = None) -> None:
         self.batch_size = batch_size
         if hasattr(self, "inner"):
@@ -379,6 +384,16 @@ class StackedControllers(AltitudeController):
         return np.concatenate(
             [
                 np.broadcast_to(np.asarray(getattr(law, "solver_failures", 0)), (size,))
+                for law, size in zip(self.parts, self.sizes, strict=True)
+            ]
+        )
+
+    @property
+    def measurement_faults(self) -> np.ndarray:
+        """Per run: the sensor-fault count of its part's controller."""
+        return np.concatenate(
+            [
+                np.broadcast_to(np.asarray(getattr(law, "measurement_faults", 0)), (size,))
                 for law, size in zip(self.parts, self.sizes, strict=True)
             ]
         )

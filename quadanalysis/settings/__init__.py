@@ -35,12 +35,15 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
+import re
 import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from quadanalysis.budget import Limits, limits_from, mpc_design_part
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY, build_controller
 from quadanalysis.params import PRESETS, QuadParams
 from quadanalysis.settings.errors import ConfigError
@@ -48,6 +51,8 @@ from quadanalysis.settings.robustness import RobustnessSettings, robustness_sett
 
 __all__ = [
     "ConfigError",
+    "Limits",
+    "MAX_CONFIG_BYTES",
     "ReportSettings",
     "RobustnessSettings",
     "Settings",
@@ -130,6 +135,9 @@ class Settings:
         Controller name → its settings dataclass (registry order).
     report : ReportSettings
     robustness : RobustnessSettings
+    limits : Limits
+        The resource budget (``[limits]``, overridden by the environment;
+        :mod:`quadanalysis.budget`).
     source : str
         The TOML text ("" for the defaults), for provenance.
     path : str or None
@@ -141,6 +149,7 @@ class Settings:
     controllers: dict[str, Any] = field(default_factory=_default_controllers)
     report: ReportSettings = field(default_factory=ReportSettings)
     robustness: RobustnessSettings = field(default_factory=RobustnessSettings)
+    limits: Limits = field(default_factory=Limits)
     source: str = ""
     path: str | None = None
     #: The keys each section set explicitly, as read (for provenance and error blame).
@@ -307,6 +316,109 @@ def _check_sample_times(
         )
 
 
+#: Largest config file read, bytes (a config is a few hundred bytes; beyond this it is not one).
+MAX_CONFIG_BYTES = 1_000_000
+
+#: Largest SOURCE_DATE_EPOCH: the end of year 9999 (what dates can be written for).
+_MAX_EPOCH = 253402300799
+
+_BOM = "\ufeff"
+
+
+def _check_environment() -> None:
+    """Environment variables any command reads, checked with the config (same exit, same
+    line): ``SOURCE_DATE_EPOCH`` (the build date of the report and the PDF)."""
+    text = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if text and not (text.isdigit() and int(text) <= _MAX_EPOCH):
+        raise ConfigError(
+            f"environment variable SOURCE_DATE_EPOCH={os.environ['SOURCE_DATE_EPOCH']!r} is "
+            f"invalid: must be an integer number of seconds since 1970-01-01 (0 to "
+            f"{_MAX_EPOCH}), or unset"
+        )
+
+
+def _loads(text: str) -> dict[str, Any]:
+    if text.startswith(_BOM):
+        raise ConfigError(
+            "config starts with a UTF-8 byte-order mark (BOM), which TOML does not allow: "
+            "save the file as UTF-8 without BOM"
+        )
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"config is not valid TOML: {error}") from None
+    except RecursionError:
+        raise ConfigError(f"config {_deepest_value(text)} is nested too deeply") from None
+
+
+def _deepest_value(text: str) -> str:
+    """``key [section] name`` of the line whose value opens the most brackets (for the
+    message of a config too deeply nested to parse)."""
+    section, best, depth = "", "", -1
+    for line in text.splitlines():
+        stripped = line.strip()
+        header = re.fullmatch(r"\[\s*([A-Za-z0-9_.-]+)\s*\]", stripped)
+        if header:
+            section = header.group(1)
+            continue
+        key, sep, value = stripped.partition("=")
+        if not sep:
+            continue
+        opened = len(value) - len(value.lstrip(" [{\t"))
+        if opened > depth:
+            best, depth = f"[{section}] {key.strip()}" if section else key.strip(), opened
+    return f"key {best}" if best else "value"
+
+
+def _check_mpc_size(data: dict[str, Any], limits: Limits) -> None:
+    """Refuse MPC horizons whose matrices exceed the budget before they are allocated."""
+    from quadanalysis.budget import Estimate, shortfall
+    from quadanalysis.table1 import table1_defaults
+
+    section = data.get("mpc", {})
+    defaults = table1_defaults("mpc")
+    horizons = {}
+    for key in ("Np", "Nc"):
+        value = section.get(key, defaults[key])
+        if not isinstance(value, int) or isinstance(value, bool):
+            return  # the constructor's own check names it
+        horizons[key] = min(value, 2**63)
+    big = max(horizons["Np"], horizons["Nc"])
+    part = mpc_design_part(big, horizons["Nc"], [])
+    found = shortfall(Estimate("config", [part]), limits)
+    if found is None:
+        return
+    given = [f"{key}={section[key]!r}" for key in ("Np", "Nc") if key in section]
+    raise ConfigError(f"config key [mpc] {', '.join(given)} is invalid: the MPC's prediction "
+                      f"matrices {found[1]}")  # fmt: skip
+
+
+def _check_pid_stability_bounds(
+    controllers: dict[str, Any], vehicle: QuadParams, robustness: RobustnessSettings,
+    given: dict[str, dict[str, Any]],
+) -> None:  # fmt: skip
+    """``[robustness] stability_check`` sweeps the PID's stability bounds (the mass and the
+    motor lag at which the loop turns unstable): they exist only if the nominal loop
+    m s³ + Kd s² + Kp s + Ki is stable with Ki > 0 (Routh: Kp, Ki, Kd > 0 and Kp Kd > Ki m)."""
+    if not robustness.stability_check or "pid" not in controllers:
+        return
+    pid = controllers["pid"]
+    kp, ki, kd, m = float(pid.Kp), float(pid.Ki), float(pid.Kd), vehicle.m
+    if kp > 0 and ki > 0 and kd > 0 and kp * kd > ki * m:
+        return
+    named = [f"{k}={given['pid'][k]!r}" for k in ("Kp", "Ki", "Kd") if k in given.get("pid", {})]
+    if named:
+        what = f"config key [pid] {', '.join(named)} is invalid"
+    else:
+        what = f"config key [vehicle] m={given.get('vehicle', {}).get('m', m)!r} is invalid"
+    raise ConfigError(
+        f"{what}: the PID loop m s^3 + Kd s^2 + Kp s + Ki with Kp={kp:g}, Ki={ki:g}, Kd={kd:g}, "
+        f"m={m:g} is not stable with integral action (needs Kp, Ki, Kd > 0 and Kp*Kd > Ki*m: "
+        f"{kp * kd:.4g} vs {ki * m:.4g}), so [robustness] stability_check has no stability "
+        "bounds to find; set [robustness] stability_check = false to use these gains"
+    )
+
+
 def parse_settings(text: str, path: str | None = None) -> Settings:
     """Validate TOML text into :class:`Settings` (every section, every rule).
 
@@ -324,13 +436,15 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     Raises
     ------
     ConfigError
-        One line naming ``[section] key``, the value and what is allowed.
+        One line naming ``[section] key`` (or the environment variable), the value and what
+        is allowed. The resource budget (``[limits]``, :mod:`quadanalysis.budget`) is read
+        first, and sizes it refuses are refused before anything is allocated.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"config is not valid TOML: {error}") from None
-    allowed_sections = ("vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report")
+    _check_environment()
+    data = _loads(text)
+    allowed_sections = (
+        "vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report", "limits",
+    )  # fmt: skip
     for key, value in data.items():
         if key not in allowed_sections:
             raise _unknown("", key, allowed_sections)
@@ -338,8 +452,10 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
             raise ConfigError(f"config key {key} must be a table ([{key}]), got {value!r}")
     given = {name: dict(section) for name, section in data.items()}
 
+    limits = limits_from(data.get("limits", {}))
     vehicle, preset = _vehicle(data.get("vehicle", {}))
     simulation = _simulation(data.get("simulation", {}))
+    _check_mpc_size(data, limits)
     controllers: dict[str, Any] = {}
     sample_times: dict[str, tuple[float, bool]] = {}
     for name in CONTROLLER_NAMES:
@@ -349,6 +465,7 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     robustness = robustness_settings(dict(data.get("robustness", {})))
     report = _report(data.get("report", {}))
     _check_sample_times(sample_times, simulation, robustness, given)
+    _check_pid_stability_bounds(controllers, vehicle, robustness, given)
     return Settings(
         vehicle=vehicle,
         vehicle_preset=preset,
@@ -356,6 +473,7 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
         controllers=controllers,
         report=report,
         robustness=robustness,
+        limits=limits,
         source=text,
         path=path,
         given=given,
@@ -363,14 +481,26 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
 
 
 def load_settings(path: str | Path | None) -> Settings:
-    """Read and validate a TOML config file; ``None`` gives the defaults (the paper's set-up)."""
+    """Read and validate a TOML config file; ``None`` gives the defaults (the paper's set-up).
+
+    The file must be UTF-8 without a byte-order mark and at most :data:`MAX_CONFIG_BYTES`.
+    """
     if path is None:
         return parse_settings("")
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as stream:
+            raw = stream.read(MAX_CONFIG_BYTES + 1)
     except OSError as error:
         raise ConfigError(f"config file {str(path)!r} cannot be read: {error.strerror}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"config file {str(path)!r} is larger than {MAX_CONFIG_BYTES} bytes: not a config"
+        )
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ConfigError(f"config file {str(path)!r} is not UTF-8 text") from None
+    # universal newlines, as read_text gave before
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
     return parse_settings(text, str(path))
