@@ -42,8 +42,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from quadanalysis.settings.errors import ConfigError
-
 __all__ = [
     "BudgetError",
     "DEFAULT_MEMORY_BUDGET",
@@ -100,8 +98,15 @@ _UNITS = {
 }  # fmt: skip
 
 
-class BudgetError(ConfigError):
+class BudgetError(ValueError):
     """The estimate of a command exceeds the resource budget (exit status 2)."""
+
+
+def _config_error(message: str) -> ValueError:
+    # imported here: the settings package imports this module
+    from quadanalysis.settings.errors import ConfigError
+
+    return ConfigError(message)
 
 
 def parse_size(value: Any, where: str) -> int:
@@ -126,7 +131,7 @@ def parse_size(value: Any, where: str) -> int:
     else:
         number = math.nan
     if not (math.isfinite(number) and number >= 1e6):
-        raise ConfigError(
+        raise _config_error(
             f"{where}={value!r} is invalid: must be a size of at least 1 MB, as a number of "
             'bytes or a string such as "16 GiB" (units B, kB, MB, GB, TB, KiB, MiB, GiB, TiB)'
         )
@@ -143,7 +148,7 @@ def _parse_work(value: Any, where: str) -> float:
         except ValueError:
             pass
     if not (math.isfinite(number) and number >= 1e3):
-        raise ConfigError(
+        raise _config_error(
             f"{where}={value!r} is invalid: must be a number of plant steps >= 1000 (e.g. 5e10)"
         )
     return number
@@ -186,7 +191,7 @@ def limits_from(
     environ = os.environ if environ is None else environ
     for key in section:
         if key not in ("memory", "work"):
-            raise ConfigError(f"config key [limits] {key} is unknown (allowed: memory, work)")
+            raise _config_error(f"config key [limits] {key} is unknown (allowed: memory, work)")
     memory, memory_source = DEFAULT_MEMORY_BUDGET, "default"
     work, work_source = DEFAULT_WORK_BUDGET, "default"
     if "memory" in section:

@@ -140,11 +140,8 @@ def _load(path: str | None):
 
 
 def _command_simulate(args: argparse.Namespace) -> int:
-    from quadanalysis.run_metrics import result_metrics
-    from quadanalysis.runs import Runner
-    from quadanalysis.scenarios import get_scenario
-    from quadanalysis.simulate import dumps_strict
-
+    # Each command loads and checks everything it can before importing the heavy modules
+    # (python-control, matplotlib): a refusal takes a fraction of a second.
     settings = _load(args.config)
     to_stdout = args.csv == "-"
     if to_stdout and args.json:
@@ -159,6 +156,11 @@ def _command_simulate(args: argparse.Namespace) -> int:
         duration=args.duration,
         csv=bool(args.csv),
     )
+    from quadanalysis.run_metrics import result_metrics
+    from quadanalysis.runs import Runner
+    from quadanalysis.scenarios import get_scenario
+    from quadanalysis.simulate import dumps_strict
+
     runner = Runner(settings)
     saturate = True if args.saturate else None
     if args.controller == "open-loop":
@@ -239,10 +241,10 @@ def _check_budget(command: str, settings: Any, **options: Any) -> None:
 
 
 def _command_report(args: argparse.Namespace) -> int:
-    from quadanalysis.report import ReportError, build_report
-
     config = _load(args.config)
     _check_budget("report", config)
+    from quadanalysis.report import ReportError, build_report
+
     formats = ("html", "pdf") if args.format == "both" else (args.format,)
     try:
         outcome = build_report(config, args.out, formats=formats, progress=_progress(args.quiet))
@@ -264,23 +266,23 @@ def _command_report(args: argparse.Namespace) -> int:
 
 
 def _command_stability(args: argparse.Namespace) -> int:
+    settings = _load(args.config)
+    _check_budget("stability", settings)
     from quadanalysis.cli_format import format_stability_table
     from quadanalysis.simulate import dumps_strict
     from quadanalysis.stability import stability_summary
 
-    settings = _load(args.config)
-    _check_budget("stability", settings)
     summary = stability_summary(settings)
     print(dumps_strict(summary) if args.json else format_stability_table(summary))
     return 0
 
 
 def _command_robustness(args: argparse.Namespace) -> int:
+    config = _load(args.config)
+    _check_budget("robustness", config, samples=args.samples)
     from quadanalysis import robustness
     from quadanalysis.simulate import dumps_strict
 
-    config = _load(args.config)
-    _check_budget("robustness", config, samples=args.samples)
     campaign = robustness.run_campaign(
         config, samples=args.samples, progress=_progress(args.quiet or args.json)
     )

@@ -30,6 +30,7 @@ __all__ = [
     "Interrupted",
     "critical_section",
     "handle_signals",
+    "start_process_pool",
     "stop_workers",
     "worker_initializer",
 ]
@@ -63,12 +64,22 @@ class Interrupted(KeyboardInterrupt):
 class _Handler:
     def __init__(self) -> None:
         self.received: list[int] = []
+        self.deferred: int | None = None
 
     def __call__(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
-        if len(self.received) == 1:
-            raise Interrupted(signum)
-        # later signals: the clean-up of the first one is running; let it finish
+        if len(self.received) > 1:
+            return  # the clean-up of the first one is running; let it finish
+        if _critical_depth:
+            self.deferred = signum  # raised when the critical section ends
+            return
+        raise Interrupted(signum)
+
+
+#: The handler installed by handle_signals (None outside it), and how many critical sections
+#: are open: a signal whose Python handler runs inside one is raised when the last one ends.
+_active: _Handler | None = None
+_critical_depth = 0
 
 
 @contextmanager
@@ -81,7 +92,9 @@ def handle_signals() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    global _active
     handler = _Handler()
+    _active = handler
     previous = {}
     for signum in HANDLED_SIGNALS:
         try:
@@ -93,19 +106,32 @@ def handle_signals() -> Iterator[None]:
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
+        _active = None
 
 
 @contextmanager
 def critical_section() -> Iterator[None]:
-    """Block the handled signals while the block runs (they are delivered after it)."""
-    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED_SIGNALS)
+    """Hold the handled signals while the block runs; an :class:`Interrupted` for one that
+    arrived meanwhile is raised when the block ends.
+
+    Both levels are held: the signal mask (so that processes started inside inherit the
+    signals blocked, see :func:`start_process_pool`) and the Python handler, which may run
+    inside the block for a signal that arrived just before it.
+    """
+    global _critical_depth
+    masked = hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED_SIGNALS) if masked else None
+    _critical_depth += 1
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _critical_depth -= 1
+        if masked:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        handler = _active
+        if not _critical_depth and handler is not None and handler.deferred is not None:
+            signum, handler.deferred = handler.deferred, None
+            raise Interrupted(signum)
 
 
 _PR_SET_PDEATHSIG = 1
@@ -126,6 +152,43 @@ def worker_initializer() -> None:
         except (OSError, AttributeError):  # pragma: no cover - no prctl
             pass
     warnings.simplefilter("ignore")
+    if hasattr(signal, "pthread_sigmask"):
+        # started inside critical_section(): the mask was inherited; SIGINT is ignored now
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, HANDLED_SIGNALS)
+
+
+def start_process_pool(max_workers: int) -> Any:
+    """A ``ProcessPoolExecutor`` of ``max_workers`` spawned workers, all started now.
+
+    The workers are started with the handled signals blocked (:func:`critical_section`):
+    an interrupt can then not fall between starting a worker and registering it (which
+    would leave a worker the clean-up does not know, printing a traceback as it dies), and
+    a Ctrl-C cannot reach a worker before :func:`worker_initializer` has made it ignore
+    SIGINT.
+    """
+    import concurrent.futures
+    import multiprocessing
+
+    pool = None
+    try:
+        with critical_section():
+            pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=max_workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=worker_initializer,
+            )
+            launch = getattr(pool, "_launch_processes", None)
+            manage = getattr(pool, "_start_executor_manager_thread", None)
+            if launch is not None and manage is not None:
+                launch()
+                # the thread that also tells the workers to exit on shutdown(), even if no
+                # task is ever submitted (they would otherwise wait for one at exit)
+                manage()
+    except BaseException:  # a signal held during the start is delivered on unblocking
+        if pool is not None:
+            stop_workers(pool)
+        raise
+    return pool
 
 
 def stop_workers(pool: Any, timeout: float = 2.0) -> None:

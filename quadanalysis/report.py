@@ -15,7 +15,6 @@ from __future__ import annotations
 import base64
 import concurrent.futures
 import math
-import multiprocessing
 import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -33,7 +32,7 @@ from quadanalysis.figures.study_figures import (
     plan_figures,
 )
 from quadanalysis.figures.style import figure_bytes
-from quadanalysis.interrupts import stop_workers, worker_initializer
+from quadanalysis.interrupts import start_process_pool, stop_workers
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
 from quadanalysis.publish import OutputDirectory
 from quadanalysis.settings import Settings
@@ -339,11 +338,7 @@ def _start_pool() -> concurrent.futures.Executor | None:
     and the figures are rendered on both. None (everything in this process) if none can be
     started."""
     try:
-        return concurrent.futures.ProcessPoolExecutor(
-            max_workers=2,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=worker_initializer,
-        )
+        return start_process_pool(2)
     except (OSError, RuntimeError, ImportError):
         return None
 
@@ -365,9 +360,10 @@ def collect(
     images : dict
         Figure key → ``{"svg": bytes, "png": bytes}``.
     """
-    pool = _start_pool()
-    rendering = _FigureRendering(pool)
+    pool = None
     try:
+        pool = _start_pool()
+        rendering = _FigureRendering(pool)
         # The figures of the simulations and the stability evidence are drawn and rendered
         # here while the robustness campaign keeps both workers busy.
         study = run_study(

@@ -144,17 +144,19 @@ class AltitudeController(ABC):
         (module docstring); counts the faulty samples in ``measurement_faults``."""
         if self.batch_size is None:
             total = z + z_dot + phi + theta
+            if type(total) is not float:  # numpy scalars warn on inf - inf; floats do not
+                total = float(total)
             if total - total == 0.0:  # all finite: NaN and inf make it NaN (the hot path)
                 self._held = (z, z_dot, phi, theta)
                 return z, z_dot, phi, theta
         else:
             # one dot product sees a NaN or inf in either vector (0·inf is NaN too)
-            check = np.dot(z, z_dot)
+            check = float(np.dot(z, z_dot))  # a float: no numpy warning on NaN below
             if np.ndim(phi) or np.ndim(theta):
                 shape = np.shape(z)
-                check = check + np.dot(np.broadcast_to(phi, shape), np.broadcast_to(theta, shape))
+                check += float(np.dot(np.broadcast_to(phi, shape), np.broadcast_to(theta, shape)))
             else:
-                check = check + phi + theta
+                check += float(phi) + float(theta)
             if check - check == 0.0:
                 self._held = (z, z_dot, phi, theta)
                 return z, z_dot, phi, theta
