@@ -41,9 +41,10 @@ SECTIONS = {
     "growth": "bench.bench_growth",
     "end_to_end": "bench.bench_end_to_end",
     "robustness": "bench.bench_robustness",
+    "reliability": "bench.bench_reliability",
 }
 #: Run order: the MPC parts last (the MPC module was written alongside these benchmarks).
-ORDER = ("simulation", "end_to_end", "robustness", "growth", "mpc")
+ORDER = ("simulation", "end_to_end", "robustness", "growth", "mpc", "reliability")
 DEFAULT_JSON = ROOT / "bench" / "results.json"
 
 

@@ -316,7 +316,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     status = EXIT_USAGE
     try:
         with handle_signals(), warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
             status, quiet = _run(argv)
     except Interrupted as interrupt:
         _error_line(f"interrupted by {interrupt.name}")

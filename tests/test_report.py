@@ -412,9 +412,10 @@ def test_robustness_timings_not_reported(results):
 
 
 def test_bad_source_date_epoch(tmp_path, monkeypatch):
+    config = load_config(None)  # loading checks it too (test_faults.py); here the provenance
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
     with pytest.raises(provenance_module.ProvenanceError, match="SOURCE_DATE_EPOCH"):
-        provenance_module.provenance(load_config(None))
+        provenance_module.provenance(config)
 
 
 def test_format_number():

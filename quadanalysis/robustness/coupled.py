@@ -179,12 +179,21 @@ def _case_metrics(result: SimulationResult, band: float) -> dict[str, Any]:
         "altitude_loss": float(np.nanmax(error)),
         "altitude_loss_time": float(result.t[worst]),
         "final_error": float(error[-1]),
-        "recovery_time": float(result.t[outside[-1] + 1]) if outside.size else 0.0,
+        "recovery_time": _recovery_time(result.t, outside),
         "peak_roll_deg": float(np.degrees(np.nanmax(np.abs(phi)))),
         "diverged": bool(result.diverged),
         "peak_thrust": float(result.peak_thrust),
         "control_total_variation": float(result.control_total_variation),
     }
+
+
+def _recovery_time(t: np.ndarray, outside: np.ndarray) -> float:
+    """When the error last entered the band, s; NaN if the run ends outside it (no recovery)."""
+    if not outside.size:
+        return 0.0
+    if outside[-1] + 1 >= t.size:
+        return math.nan
+    return float(t[outside[-1] + 1])
 
 
 def coupled_study(
