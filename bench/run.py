@@ -43,9 +43,10 @@ SECTIONS = {
     "end_to_end": "bench.bench_end_to_end",
     "robustness": "bench.bench_robustness",
     "speed": "bench.bench_speed",
+    "reliability": "bench.bench_reliability",
 }
 #: Run order: the MPC parts last (the MPC module was written alongside these benchmarks).
-ORDER = ("speed", "simulation", "end_to_end", "robustness", "growth", "mpc")
+ORDER = ("speed", "simulation", "end_to_end", "robustness", "growth", "mpc", "reliability")
 DEFAULT_JSON = ROOT / "bench" / "results.json"
 
 

@@ -143,6 +143,7 @@ class Runner:
         divergence_bound: float | None = None,
         plant_step: float | None = None,
         progress: Callable[[float], None] | None = None,
+        jit: bool | None = None,
         **extra: Any,
     ) -> SimulationResult:
         """Simulate ``controller`` on ``scenario`` (the one run path).
@@ -167,6 +168,9 @@ class Runner:
         plant_step : float, optional
             An explicit plant step, s, for a study that chooses its own (the PID stability
             bounds integrate at the sampled loop's step); default :meth:`plant_step`.
+        jit : bool, optional
+            Compiled kernels on or off (default: ``QUADANALYSIS_JIT``, on when numba is
+            installed); a one-off run is faster without (importing numba costs more).
 
         Returns
         -------
@@ -198,10 +202,16 @@ class Runner:
             ),
             scenario=spec.name,
             progress=progress,
+            jit=jit,
         )
 
     def open_loop(
-        self, thrust: float, duration: float | None = None, *, saturate: bool | None = None
+        self,
+        thrust: float,
+        duration: float | None = None,
+        *,
+        saturate: bool | None = None,
+        jit: bool | None = None,
     ) -> SimulationResult:
         """The hover model from rest under constant thrust ``thrust`` (N), through the same
         engine (Fig 3). Only a non-finite state counts as divergence: falling away from the
@@ -218,6 +228,7 @@ class Runner:
             saturate=self.saturates(saturate),
             divergence_bound=math.inf,
             scenario="open-loop",
+            jit=jit,
         )
 
 

@@ -16,7 +16,7 @@ import pytest
 from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
 
 import quadanalysis.provenance as provenance_module
-from quadanalysis import report
+from quadanalysis import publish, report
 from quadanalysis.config import load_config, parse_config
 from quadanalysis.report import (
     FIGURE_MANIFEST,
@@ -336,7 +336,7 @@ def test_failed_build_leaves_previous_report(tmp_path, cached_collect, monkeypat
         monkeypatch.setattr(report, "render_pdf", boom)
     else:
         calls = {"n": 0}
-        original = report._write
+        original = publish._write_file
 
         def boom(path, data):
             calls["n"] += 1
@@ -344,7 +344,7 @@ def test_failed_build_leaves_previous_report(tmp_path, cached_collect, monkeypat
                 raise KeyboardInterrupt
             original(path, data)
 
-        monkeypatch.setattr(report, "_write", boom)
+        monkeypatch.setattr(publish, "_write_file", boom)
     with pytest.raises((RuntimeError, KeyboardInterrupt)):
         build_report(load_config(None), out)
     assert _snapshot(out) == before
@@ -412,9 +412,10 @@ def test_robustness_timings_not_reported(results):
 
 
 def test_bad_source_date_epoch(tmp_path, monkeypatch):
+    config = load_config(None)  # loading checks it too (test_faults.py); here the provenance
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
     with pytest.raises(provenance_module.ProvenanceError, match="SOURCE_DATE_EPOCH"):
-        provenance_module.provenance(load_config(None))
+        provenance_module.provenance(config)
 
 
 def test_format_number():

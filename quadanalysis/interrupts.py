@@ -1,0 +1,217 @@
+"""Signals and worker processes: what the command line does on SIGINT, SIGTERM and SIGHUP.
+
+:func:`handle_signals` (used by :func:`quadanalysis.cli.main`) turns the first SIGINT, SIGTERM
+or SIGHUP into an :class:`Interrupted` exception raised wherever the main thread is, so that
+every ``finally`` block runs: worker processes are ended (:func:`stop_workers`), the staging
+directory of a report is removed, and the output directory stays the complete old or the
+complete new report (:mod:`quadanalysis.publish`). Signals that arrive while that clean-up
+runs are noted and do not interrupt it. The command then exits with status 128 + the signal
+number (130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP) after one line on stderr.
+
+Worker processes (:func:`worker_initializer`) ignore SIGINT — a Ctrl-C reaches the whole
+process group, and the main process ends them itself — and, on Linux, are killed by the kernel
+if the main process dies without a chance to clean up (SIGKILL), so none outlives it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import signal
+import sys
+import threading
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+__all__ = [
+    "HANDLED_SIGNALS",
+    "Interrupted",
+    "critical_section",
+    "handle_signals",
+    "start_process_pool",
+    "stop_workers",
+    "worker_initializer",
+]
+
+#: The signals turned into :class:`Interrupted`.
+HANDLED_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A handled signal arrived (a KeyboardInterrupt, so ``except Exception`` lets it pass).
+
+    Attributes
+    ----------
+    signum : int
+    exit_status : int
+        128 + ``signum``.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        self.exit_status = 128 + self.signum
+        super().__init__(signal.Signals(signum).name)
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name
+
+
+class _Handler:
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self.deferred: int | None = None
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+        if len(self.received) > 1:
+            return  # the clean-up of the first one is running; let it finish
+        if _critical_depth:
+            self.deferred = signum  # raised when the critical section ends
+            return
+        raise Interrupted(signum)
+
+
+#: The handler installed by handle_signals (None outside it), and how many critical sections
+#: are open: a signal whose Python handler runs inside one is raised when the last one ends.
+_active: _Handler | None = None
+_critical_depth = 0
+
+
+@contextmanager
+def handle_signals() -> Iterator[None]:
+    """Raise :class:`Interrupted` on the first handled signal while the block runs.
+
+    Only in the main thread (elsewhere Python cannot install handlers; nothing changes).
+    The previous handlers are restored on leaving.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    global _active
+    handler = _Handler()
+    _active = handler
+    previous = {}
+    for signum in HANDLED_SIGNALS:
+        try:
+            previous[signum] = signal.signal(signum, handler)
+        except (OSError, ValueError):  # pragma: no cover - not settable here
+            pass
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+        _active = None
+
+
+@contextmanager
+def critical_section() -> Iterator[None]:
+    """Hold the handled signals while the block runs; an :class:`Interrupted` for one that
+    arrived meanwhile is raised when the block ends.
+
+    Both levels are held: the signal mask (so that processes started inside inherit the
+    signals blocked, see :func:`start_process_pool`) and the Python handler, which may run
+    inside the block for a signal that arrived just before it.
+    """
+    global _critical_depth
+    masked = hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED_SIGNALS) if masked else None
+    _critical_depth += 1
+    try:
+        yield
+    finally:
+        _critical_depth -= 1
+        if masked:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        handler = _active
+        if not _critical_depth and handler is not None and handler.deferred is not None:
+            signum, handler.deferred = handler.deferred, None
+            raise Interrupted(signum)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def worker_initializer() -> None:
+    """Run in each worker process when it starts (``ProcessPoolExecutor(initializer=...)``).
+
+    Ignores SIGINT (the main process ends the workers), asks the kernel to kill the worker if
+    the main process dies (Linux), and silences warnings, which the command line never shows
+    from workers (they would interleave with its one-line messages).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no prctl
+            pass
+    warnings.simplefilter("ignore")
+    if hasattr(signal, "pthread_sigmask"):
+        # started inside critical_section(): the mask was inherited; SIGINT is ignored now
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, HANDLED_SIGNALS)
+
+
+def start_process_pool(max_workers: int) -> Any:
+    """A ``ProcessPoolExecutor`` of ``max_workers`` spawned workers, all started now.
+
+    The workers are started with the handled signals blocked (:func:`critical_section`):
+    an interrupt can then not fall between starting a worker and registering it (which
+    would leave a worker the clean-up does not know, printing a traceback as it dies), and
+    a Ctrl-C cannot reach a worker before :func:`worker_initializer` has made it ignore
+    SIGINT.
+    """
+    import concurrent.futures
+    import multiprocessing
+
+    pool = None
+    try:
+        with critical_section():
+            pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=max_workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=worker_initializer,
+            )
+            launch = getattr(pool, "_launch_processes", None)
+            manage = getattr(pool, "_start_executor_manager_thread", None)
+            if launch is not None and manage is not None:
+                launch()
+                # the thread that also tells the workers to exit on shutdown(), even if no
+                # task is ever submitted (they would otherwise wait for one at exit)
+                manage()
+    except BaseException:  # a signal held during the start is delivered on unblocking
+        if pool is not None:
+            stop_workers(pool)
+        raise
+    return pool
+
+
+def stop_workers(pool: Any, timeout: float = 2.0) -> None:
+    """End the worker processes of a ``ProcessPoolExecutor`` now (SIGTERM, then SIGKILL).
+
+    ``shutdown(cancel_futures=True)`` alone waits for the running tasks (a robustness
+    campaign takes seconds); on an interrupt the workers are ended instead.
+    """
+    processes = list(getattr(pool, "_processes", {}).values())
+    for process in processes:
+        try:
+            process.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+    for process in processes:
+        try:
+            process.join(timeout)
+            if process.is_alive():
+                process.kill()
+                process.join(timeout)
+        except (OSError, ValueError, AttributeError, AssertionError):
+            pass
+    try:
+        pool.shutdown(wait=False, cancel_futures=True)
+    except Exception:  # pragma: no cover - a broken pool is being discarded anyway
+        pass
