@@ -210,7 +210,9 @@ def limits_from(
 
 
 def format_bytes(value: float) -> str:
-    """ "8 GiB", "1.2 TB"-style text (powers of 1024 for whole GiB, else of 1000)."""
+    """Text such as "8 GiB" or "1.2 TB" (powers of 1024 for whole GiB, else of 1000)."""
+    if not math.isfinite(value):
+        return "an unbounded amount"
     if GIB <= value < 1024 * GIB and value % GIB == 0:
         return f"{int(value // GIB)} GiB"
     for unit, size in (("PB", 1e15), ("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):

@@ -146,8 +146,8 @@ def _command_simulate(args: argparse.Namespace) -> int:
     to_stdout = args.csv == "-"
     if to_stdout and args.json:
         raise UsageError("--csv - and --json both write to stdout; give --csv a file path")
-    if args.csv and not to_stdout:
-        _check_output_file("--csv", args.csv)
+    if args.csv is not None and not to_stdout:
+        _check_output_file("--csv", args.csv)  # '' included: refused, not ignored
     _check_budget(
         "simulate",
         settings,
@@ -234,9 +234,12 @@ def _check_output_file(flag: str, path: str) -> None:
 
 
 def _check_budget(command: str, settings: Any, **options: Any) -> None:
-    """Refuse, before allocating anything, work whose estimate exceeds the resource budget."""
+    """Refuse, before allocating anything, settings the command cannot study, and work whose
+    estimate exceeds the resource budget."""
     from quadanalysis.budget import check_command
+    from quadanalysis.settings import check_study
 
+    check_study(settings, command)
     check_command(command, settings, **options)
 
 

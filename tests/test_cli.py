@@ -172,10 +172,7 @@ def test_config_override_changes_the_run(capsys, tmp_path) -> None:
 
 def test_diverging_run_is_reported_with_nonzero_status(capsys, tmp_path) -> None:
     config = tmp_path / "unstable.toml"
-    # Kd Kp < m Ki: unstable (the PID stability-bound sweeps need a stable loop: off)
-    config.write_text(
-        "[pid]\nKp = 0.1\nKi = 5.0\nKd = 0.1\n[robustness]\nstability_check = false\n"
-    )
+    config.write_text("[pid]\nKp = 0.1\nKi = 5.0\nKd = 0.1\n")  # Kd Kp < m Ki: unstable
     status, out, _ = run(
         capsys, "simulate", "--controller", "pid", "--config", str(config), "--json"
     )

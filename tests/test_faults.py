@@ -592,8 +592,9 @@ def _run(capfd, *args: str) -> tuple[int, str]:
         ("[vehicle]\nIxx = 1e-200\n", "[vehicle] Ixx=1e-200"),
         ("[vehicle]\nU1_max = 1e300\n", "[vehicle] U1_max=1e+300"),
         ("[mpc]\nNp = 9223372036854775807\n", "[mpc] Np=9223372036854775807"),
-        ("[pid]\nKp = 1.0\nKi = 5.0\nKd = 1.0\n", "[pid] Kp=1.0, Ki=5.0, Kd=1.0"),
-        ("[pid]\nKi = 0.0\n", "[pid] Ki=0.0"),
+        ("[pid]\nKp = 1e308\n", "[pid] Kp=1e+308"),
+        ("[mpc]\ndt = 1e300\n", "[mpc] dt=1e+300"),
+        ("[simulation]\nplant_step = 5e-324\n", "[simulation] plant_step=5e-324"),
     ],
 )
 def test_every_command_names_the_right_field_in_one_line(capfd, tmp_path, config, named):
@@ -608,6 +609,39 @@ def test_every_command_names_the_right_field_in_one_line(capfd, tmp_path, config
         lines.add(err)
     assert len(lines) == 1  # the same line from every command
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("config", "named"),
+    [
+        ("[pid]\nKp = 1.0\nKi = 5.0\nKd = 1.0\n", "[pid] Kp=1.0, Ki=5.0, Kd=1.0"),
+        ("[pid]\nKi = 0.0\n", "[pid] Ki=0.0"),
+        ("[vehicle]\nm = 50.0\n", "[vehicle] m=50.0"),
+    ],
+)
+def test_gains_without_stability_bounds_are_refused_by_the_studies_that_sweep_them(
+    capfd, tmp_path, config, named
+):
+    path = tmp_path / "c.toml"
+    path.write_text(config)
+    lines = set()
+    for command in (["robustness"], ["report", "--out", str(tmp_path / "out")]):
+        status, err = _run(capfd, *command, "--config", str(path))
+        assert status == 2 and len(err.splitlines()) == 1 and named in err, err
+        assert "stability_check = false" in err
+        lines.add(err)
+    assert len(lines) == 1 and not (tmp_path / "out").exists()
+    # a simulation of these gains is a legitimate question (it diverges or not): it runs
+    status, err = _run(capfd, "simulate", "--controller", "pid", "--config", str(path),
+                       "--duration", "2")  # fmt: skip
+    assert status in (0, 1) and err == ""
+    # and the library's campaign gives the same line
+    from quadanalysis.robustness import run_campaign
+    from quadanalysis.settings import load_settings
+
+    with pytest.raises(ValueError) as caught:
+        run_campaign(load_settings(path), samples=1)
+    assert f"quadanalysis: error: {caught.value}\n" in lines
 
 
 def test_deeply_nested_value_names_its_key(capfd, tmp_path):

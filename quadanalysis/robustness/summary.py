@@ -132,6 +132,7 @@ def campaign_part(
     if part == "coupled":
         out: dict[str, Any] = {"timings": {}}
         if settings.stability_check:
+            _require_pid_bounds(runner)
             start = time.perf_counter()
             out["bounds"] = pid_stability_sweeps(runner)
             out["timings"]["stability_bounds"] = time.perf_counter() - start
@@ -170,6 +171,8 @@ def _campaign(
 ) -> dict[str, Any]:
     if not (isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1):
         raise ValueError(f"samples={samples!r} is invalid: must be an integer >= 1")
+    if sweeps and settings.stability_check and "pid" in controllers:
+        _require_pid_bounds(config)  # before the work, not after it
     timings: dict[str, Any] = {}
     per_batch: dict[str, float] = {}
     start = time.perf_counter()
@@ -212,6 +215,15 @@ def _campaign(
     out["verdict"] = robustness_verdict(out)
     out["timings"] = timings
     return _jsonable(out)
+
+
+def _require_pid_bounds(runner: Runner) -> None:
+    """The sweeps need a stable PID loop (the same line as the command line's check)."""
+    from quadanalysis.settings import pid_bounds_problem
+
+    problem = pid_bounds_problem(runner.settings)
+    if problem is not None:
+        raise ValueError(problem)
 
 
 def _theory(runner: Runner) -> dict[str, Any]:

@@ -51,6 +51,8 @@ from quadanalysis.settings.robustness import RobustnessSettings, robustness_sett
 
 __all__ = [
     "ConfigError",
+    "check_study",
+    "pid_bounds_problem",
     "Limits",
     "MAX_CONFIG_BYTES",
     "ReportSettings",
@@ -219,6 +221,11 @@ def _vehicle(data: dict[str, Any]) -> tuple[QuadParams, str]:
     return vehicle, preset
 
 
+#: Smallest plant step, s: below it a sample time's ratio to it loses its meaning in double
+#: precision (and any run would exceed the resource budget by far anyway).
+MIN_PLANT_STEP = 1e-12
+
+
 def _simulation(data: dict[str, Any]) -> SimulationSettings:
     values: dict[str, Any] = {}
     for key, value in data.items():
@@ -231,6 +238,11 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
             ok = isinstance(value, int | float) and not isinstance(value, bool) and value > 0
             # inf is a valid divergence bound (never diverge on the error), not a valid step
             ok = ok and (math.isfinite(value) or key == "divergence_bound")
+        if ok and key == "plant_step" and value < MIN_PLANT_STEP:
+            raise ConfigError(
+                f"config key [simulation] plant_step={value!r} is invalid: must be at least "
+                f"{MIN_PLANT_STEP:g} s (sample times are whole multiples of it)"
+            )
         if not ok:
             kind = "a number > 0" if key == "divergence_bound" else "a finite number > 0"
             kind = "true or false" if expected is bool else kind
@@ -259,6 +271,28 @@ _POSITIVE_BY_THEORY: dict[tuple[str, str], str] = {
 }
 
 
+#: Largest magnitude of a controller's number (gains, weights, times, bounds) and of its sample
+#: time, s. Far beyond any sensible design, and small enough that the analyses (margins,
+#: Riccati, Hessian, Lyapunov) stay finite: at 1e308 they meet inf and NaN.
+MAX_CONTROLLER_VALUE = 1e6
+MAX_SAMPLE_TIME = 10.0
+
+
+def _check_magnitudes(name: str, data: dict[str, Any]) -> None:
+    for key, value in data.items():
+        if key in ("Np", "Nc") or not isinstance(value, int | float) or isinstance(value, bool):
+            continue  # horizons: the resource budget decides; other types: the constructor
+        if isinstance(value, float) and math.isnan(value):
+            continue  # the constructor names it ("must be a finite number")
+        bound = MAX_SAMPLE_TIME if key == "dt" else MAX_CONTROLLER_VALUE
+        if not abs(value) <= bound:  # ints of any size compare exactly
+            unit = " s" if key == "dt" else ""
+            raise ConfigError(
+                f"config key [{name}] {key}={value!r} is invalid: must be at most {bound:g}{unit} "
+                "in magnitude (beyond it the stability analyses overflow)"
+            )
+
+
 def _controller(name: str, data: dict[str, Any], vehicle: QuadParams) -> tuple[Any, float, bool]:
     """The settings dataclass of ``[name]``, its controller's sample time (s) and whether that
     sample time is derived rather than given."""
@@ -267,6 +301,7 @@ def _controller(name: str, data: dict[str, Any], vehicle: QuadParams) -> tuple[A
     for key in data:
         if key not in allowed:
             raise _unknown(f"[{name}] ", key, allowed)
+    _check_magnitudes(name, data)
     for (controller, key), reason in _POSITIVE_BY_THEORY.items():
         value = data.get(key)
         if controller == name and isinstance(value, int | float) and not value > 0:
@@ -393,30 +428,47 @@ def _check_mpc_size(data: dict[str, Any], limits: Limits) -> None:
                       f"matrices {found[1]}")  # fmt: skip
 
 
-def _check_pid_stability_bounds(
-    controllers: dict[str, Any], vehicle: QuadParams, robustness: RobustnessSettings,
-    given: dict[str, dict[str, Any]],
-) -> None:  # fmt: skip
-    """``[robustness] stability_check`` sweeps the PID's stability bounds (the mass and the
-    motor lag at which the loop turns unstable): they exist only if the nominal loop
-    m s³ + Kd s² + Kp s + Ki is stable with Ki > 0 (Routh: Kp, Ki, Kd > 0 and Kp Kd > Ki m)."""
-    if not robustness.stability_check or "pid" not in controllers:
-        return
-    pid = controllers["pid"]
-    kp, ki, kd, m = float(pid.Kp), float(pid.Ki), float(pid.Kd), vehicle.m
+def pid_bounds_problem(settings: Settings) -> str | None:
+    """Why the PID stability-bound sweeps of ``[robustness] stability_check`` cannot run with
+    ``settings`` (one line naming the keys), or None.
+
+    The sweeps look for the mass and the motor lag at which the PID loop
+    m s³ + Kd s² + Kp s + Ki turns unstable; those bounds exist only if the nominal loop is
+    stable with integral action (Routh: Kp, Ki, Kd > 0 and Kp Kd > Ki m). Other gains are
+    fine for a simulation (it diverges, exit status 1) and for the stability evidence (which
+    says unstable), so only the studies that run the sweeps check this: the ``robustness``
+    command and the report's robustness section (:func:`check_study`).
+    """
+    if not settings.robustness.stability_check or "pid" not in settings.controllers:
+        return None
+    pid = settings.controllers["pid"]
+    kp, ki, kd, m = float(pid.Kp), float(pid.Ki), float(pid.Kd), settings.vehicle.m
     if kp > 0 and ki > 0 and kd > 0 and kp * kd > ki * m:
-        return
+        return None
+    given = settings.given
     named = [f"{k}={given['pid'][k]!r}" for k in ("Kp", "Ki", "Kd") if k in given.get("pid", {})]
     if named:
         what = f"config key [pid] {', '.join(named)} is invalid"
     else:
         what = f"config key [vehicle] m={given.get('vehicle', {}).get('m', m)!r} is invalid"
-    raise ConfigError(
-        f"{what}: the PID loop m s^3 + Kd s^2 + Kp s + Ki with Kp={kp:g}, Ki={ki:g}, Kd={kd:g}, "
-        f"m={m:g} is not stable with integral action (needs Kp, Ki, Kd > 0 and Kp*Kd > Ki*m: "
-        f"{kp * kd:.4g} vs {ki * m:.4g}), so [robustness] stability_check has no stability "
-        "bounds to find; set [robustness] stability_check = false to use these gains"
+    return (
+        f"{what} for [robustness] stability_check: the PID loop m s^3 + Kd s^2 + Kp s + Ki with "
+        f"Kp={kp:g}, Ki={ki:g}, Kd={kd:g}, m={m:g} is not stable with integral action (needs "
+        f"Kp, Ki, Kd > 0 and Kp*Kd > Ki*m: {kp * kd:.4g} vs {ki * m:.4g}), so it has no "
+        "stability bounds to find; set [robustness] stability_check = false to study these gains"
     )
+
+
+def check_study(settings: Settings, command: str) -> None:
+    """Refuse, before any work, settings that ``command`` cannot study (ConfigError).
+
+    ``robustness``, and ``report`` with ``[report] robustness``, need
+    :func:`pid_bounds_problem` to be None.
+    """
+    if command == "robustness" or (command == "report" and settings.report.robustness):
+        problem = pid_bounds_problem(settings)
+        if problem is not None:
+            raise ConfigError(problem)
 
 
 def parse_settings(text: str, path: str | None = None) -> Settings:
@@ -465,7 +517,6 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     robustness = robustness_settings(dict(data.get("robustness", {})))
     report = _report(data.get("report", {}))
     _check_sample_times(sample_times, simulation, robustness, given)
-    _check_pid_stability_bounds(controllers, vehicle, robustness, given)
     return Settings(
         vehicle=vehicle,
         vehicle_preset=preset,
