@@ -152,6 +152,32 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(code, os.strerror(code), str(b))
 
 
+_FS_IOC_GETFLAGS = 0x80086601  # Linux, <linux/fs.h>
+_FS_IMMUTABLE_FL, _FS_APPEND_FL = 0x10, 0x20
+
+
+def _immutable(path: Path) -> bool:
+    """Whether ``path`` carries the immutable or append-only flag (which even root's rename
+    obeys); False where the flags cannot be read."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import array
+    import fcntl
+
+    try:
+        descriptor = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return False
+    try:
+        flags = array.array("l", [0])
+        fcntl.ioctl(descriptor, _FS_IOC_GETFLAGS, flags, True)
+    except OSError:
+        return False
+    finally:
+        os.close(descriptor)
+    return bool(flags[0] & (_FS_IMMUTABLE_FL | _FS_APPEND_FL))
+
+
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -272,6 +298,11 @@ class OutputDirectory:
             figures = path / "figures"
             if figures.exists() and not figures.is_dir() or figures.is_symlink():
                 raise self._invalid("its 'figures' is not a directory (the report writes one)")
+            if os.path.ismount(path):
+                raise self._invalid("it is a mount point, which cannot be replaced as a whole")
+            if _immutable(path):
+                raise self._invalid("it is immutable or append-only (chattr), so it cannot be "
+                                    "replaced")  # fmt: skip
             self._check_sticky(path)
 
     def _invalid(self, why: str) -> ValueError:

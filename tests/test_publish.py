@@ -306,3 +306,37 @@ def test_a_special_file_is_written_directly(tmp_path):
     write_output_file("--csv", os.devnull, b"discarded")
     assert Path(os.devnull).exists() and not Path(os.devnull).is_file()
     check_output_file("--csv", os.devnull)
+
+
+@pytest.mark.parametrize(
+    ("patch", "message"),
+    [("_immutable", "immutable or append-only"), ("ismount", "mount point")],
+)
+def test_an_output_directory_that_cannot_be_renamed_is_refused(tmp_path, monkeypatch, patch,
+                                                                message):  # fmt: skip
+    out = tmp_path / "out"
+    out.mkdir()
+    if patch == "ismount":
+        monkeypatch.setattr(publish.os.path, "ismount", lambda p: Path(p) == out)
+    else:
+        monkeypatch.setattr(publish, "_immutable", lambda p: Path(p) == out)
+    with pytest.raises(ValueError, match=message):
+        OutputDirectory(out)
+
+
+def test_immutable_flag_is_read(tmp_path):
+    import shutil as _shutil
+    import subprocess
+
+    directory = tmp_path / "frozen"
+    directory.mkdir()
+    assert not publish._immutable(directory)
+    chattr = _shutil.which("chattr")
+    if not chattr or subprocess.run([chattr, "+i", str(directory)]).returncode != 0:
+        pytest.skip("chattr +i is not available here")
+    try:
+        assert publish._immutable(directory)
+        with pytest.raises(ValueError, match="immutable"):
+            OutputDirectory(directory)
+    finally:
+        subprocess.run([chattr, "-i", str(directory)])
