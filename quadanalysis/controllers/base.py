@@ -150,13 +150,17 @@ class AltitudeController(ABC):
                 self._held = (z, z_dot, phi, theta)
                 return z, z_dot, phi, theta
         else:
-            # one dot product sees a NaN or inf in either vector (0·inf is NaN too)
-            check = float(np.dot(z, z_dot))  # a float: no numpy warning on NaN below
-            if np.ndim(phi) or np.ndim(theta):
+            # One dot product sees a NaN or inf in either vector (0·inf is NaN too); as a
+            # Python float, inf - inf below gives NaN without a numpy warning.
+            if type(z) is np.ndarray and type(z_dot) is np.ndarray:
+                check = float(z.dot(z_dot))
+            else:
+                check = float(np.dot(z, z_dot))
+            if type(phi) is float and type(theta) is float:  # the hover plant: level
+                check += phi + theta
+            else:
                 shape = np.shape(z)
                 check += float(np.dot(np.broadcast_to(phi, shape), np.broadcast_to(theta, shape)))
-            else:
-                check += float(phi) + float(theta)
             if check - check == 0.0:
                 self._held = (z, z_dot, phi, theta)
                 return z, z_dot, phi, theta
