@@ -79,6 +79,7 @@ def test_reference_defaults_are_what_the_loader_gives_for_an_empty_config() -> N
             "simulation": settings.simulation,
             "report": settings.report,
             "robustness": settings.robustness,
+            "limits": settings.limits,
         }.get(key.section) or settings.controllers[key.section]
         assert getattr(holder, key.key) == key.default, key
 
