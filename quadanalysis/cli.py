@@ -104,6 +104,32 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument("--samples", type=_positive_int, default=None)
     rob.add_argument("--json", action="store_true")
     rob.add_argument("--quiet", action="store_true")
+    where = rob.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="local worker processes (1: this process; default: this process up to 1000 "
+        "draws, else one per core)",
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        help='Dask scheduler: tcp://host:8786, or "local" for a LocalCluster on 127.0.0.1 '
+        "(needs the extra distributed; default: none)",
+    )
+    rob.add_argument(
+        "--checkpoint",
+        default=None,
+        metavar="DIR",
+        help="keep finished chunks in DIR; the same command resumes (default: none)",
+    )
+    rob.add_argument(
+        "--chunk-size",
+        type=_positive_int,
+        default=None,
+        help="draws per chunk (default: 250, fewer for small campaigns)",
+    )
     return parser
 
 
@@ -247,13 +273,35 @@ def _command_stability(args: argparse.Namespace) -> int:
 
 def _command_robustness(args: argparse.Namespace) -> int:
     from quadanalysis import robustness
+    from quadanalysis.robustness.summary import format_campaign_notes
     from quadanalysis.simulate import dumps_strict
 
     config = _load(args.config)
     campaign = robustness.run_campaign(
-        config, samples=args.samples, progress=_progress(args.quiet or args.json)
+        config,
+        samples=args.samples,
+        progress=_progress(args.quiet or args.json),
+        workers=args.workers,
+        scheduler=args.scheduler,
+        checkpoint=args.checkpoint,
+        chunk_size=args.chunk_size,
     )
-    print(dumps_strict(campaign) if args.json else robustness.format_campaign(campaign))
+    if args.json:
+        print(dumps_strict(campaign))
+    else:
+        print(robustness.format_campaign(campaign))
+        print(format_campaign_notes(campaign))
+    if campaign["failures"]:
+        where = "; ".join(
+            f"part {f['part']}" if "part" in f else f"draws {f['draws'][0]}-{f['draws'][1]}"
+            for f in campaign["failures"]
+        )
+        print(
+            f"quadanalysis: {len(campaign['failures'])} task(s) of the campaign failed ({where}); "
+            f"statistics over {campaign['completed_samples']} of {campaign['samples']} draws",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -1,12 +1,21 @@
 """Monte-Carlo campaigns: seeded draws, vectorized batch runs, per-run metrics, statistics.
 
-A campaign draws N off-nominal vehicles with ``numpy.random.default_rng(seed)`` (every uncertain
-parameter is drawn, in a fixed order, whether or not its effect is switched on, so switching one
-effect off does not change the others' draws), runs each controller on all N in one vectorized
-batch of the simulation engine (recorded every ``record_step``), and reduces each run to the
-step metrics of :func:`quadanalysis.metrics.response_metrics` (the thrust figures are the
-engine's, accumulated at every controller sample). Every controller sees the same draws and the
-same noise sequences (common random numbers).
+A campaign draws N off-nominal vehicles, runs each controller on them in vectorized batches of
+the simulation engine (recorded every ``record_step``), and reduces each run to the step metrics
+of :func:`quadanalysis.metrics.response_metrics` (the thrust figures are the engine's,
+accumulated at every controller sample). Every controller sees the same draws and the same noise
+sequences (common random numbers).
+
+Draw i has its own random streams, spawned from the one seed: its parameters come from
+``default_rng(SeedSequence(seed, spawn_key=(i, 0)))`` (:func:`draw_seed`) and its measurement
+noise from ``SeedSequence(seed, spawn_key=(i, 1))``
+(:func:`~quadanalysis.robustness.wrappers.noise_seed`). A draw is therefore the same whatever
+chunk, process or machine computes it, which is what lets a campaign be split into chunks
+(:mod:`~quadanalysis.robustness.chunks`) with bit-identical results. (Until this definition the
+N draws came from one ``default_rng(seed)`` in sequence and the noise from
+``default_rng([seed, 1, i])``: the same seed now gives other, equally distributed, draws.) Every
+uncertain parameter is drawn, in a fixed order, whether or not its effect is switched on, so
+switching one effect off does not change the others' draws.
 
 Batches are merged to save engine loops (the per-step cost is numpy call overhead, nearly
 independent of the batch size up to a few hundred runs): :func:`simulate_jobs` runs several
@@ -51,6 +60,7 @@ from quadanalysis.simulate import SimulationResult
 __all__ = [
     "Draws",
     "STAT_METRICS",
+    "draw_seed",
     "draw_uncertainties",
     "nominal_draws",
     "build_plant",
@@ -149,44 +159,60 @@ def nominal_draws(n: int, **changes: np.ndarray) -> Draws:
     return Draws(**values)
 
 
+def draw_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """Seed of draw ``index``'s parameters: ``SeedSequence(seed, spawn_key=(index, 0))``."""
+    return np.random.SeedSequence(int(seed), spawn_key=(int(index), 0))
+
+
 def draw_uncertainties(
-    settings: RobustnessSettings, samples: int, seed: int | None = None
+    settings: RobustnessSettings, samples: int, seed: int | None = None, *, start: int = 0
 ) -> Draws:
-    """``samples`` seeded draws of the uncertain parameters (switched-off effects nominal).
+    """Draws ``start`` … ``start + samples − 1`` of the uncertain parameters (switched-off
+    effects nominal).
 
     Parameters
     ----------
     settings : RobustnessSettings
         Ranges and the effects switched on.
     samples : int
-        N, ≥ 1.
+        Number of draws, ≥ 1.
     seed : int, optional
         Default ``settings.seed``.
+    start : int
+        Index of the first draw (≥ 0): draw i is the same for any ``start`` and ``samples``
+        that include it.
 
     Returns
     -------
     Draws
-        Uniform draws in the configured ranges, in the order mass, thrust factor, force, gust,
-        motor lag (each drawn even when its effect is off, then replaced by the nominal value).
+        Uniform draws in the configured ranges; draw i takes, from its own generator
+        ``default_rng(draw_seed(seed, i))``, one uniform for each of mass, thrust factor,
+        force (N), gust (N) and motor lag (s), in that order (each drawn even when its effect
+        is off, then replaced by the nominal value). ``run_ids`` are the draw indices (they
+        select each run's noise stream).
     """
     if not (isinstance(samples, int) and samples >= 1):
         raise ValueError(f"samples={samples!r} must be an integer >= 1")
-    rng = np.random.default_rng(settings.seed if seed is None else seed)
+    if not (isinstance(start, int) and start >= 0):
+        raise ValueError(f"start={start!r} must be an integer >= 0")
     s = settings
-    mass = 1.0 + rng.uniform(*s.mass_range, samples)
-    thrust = 1.0 + rng.uniform(*s.thrust_factor_range, samples)
-    force = rng.uniform(*s.disturbance_force, samples)
-    gust = rng.uniform(*s.gust_amplitude, samples)
-    lag = rng.uniform(*s.motor_lag, samples)
+    seed = s.seed if seed is None else seed
+    ranges = (s.mass_range, s.thrust_factor_range, s.disturbance_force, s.gust_amplitude,
+              s.motor_lag)  # fmt: skip
+    low = np.array([r[0] for r in ranges])
+    high = np.array([r[1] for r in ranges])
+    values = np.empty((samples, len(ranges)))
+    for row, index in enumerate(range(start, start + samples)):
+        values[row] = np.random.default_rng(draw_seed(seed, index)).uniform(low, high)
     on = s.enabled
     return Draws(
-        mass_factor=mass if on("mass") else np.ones(samples),
-        thrust_factor=thrust if on("thrust_factor") else np.ones(samples),
-        force=force if on("disturbance") else np.zeros(samples),
-        gust=gust if on("gust") else np.zeros(samples),
-        motor_lag=lag if on("motor_lag") else np.zeros(samples),
+        mass_factor=1.0 + values[:, 0] if on("mass") else np.ones(samples),
+        thrust_factor=1.0 + values[:, 1] if on("thrust_factor") else np.ones(samples),
+        force=values[:, 2].copy() if on("disturbance") else np.zeros(samples),
+        gust=values[:, 3].copy() if on("gust") else np.zeros(samples),
+        motor_lag=values[:, 4].copy() if on("motor_lag") else np.zeros(samples),
         noise_scale=np.full(samples, 1.0 if on("noise") else 0.0),
-        run_ids=np.arange(samples),
+        run_ids=np.arange(start, start + samples),
     )
 
 

@@ -19,15 +19,32 @@ report, fewer samples by default) return the same structure:
     the simulated instability onset against the analytic bounds.
 ``coupled``
     6-DOF altitude losses per controller and case.
+``effects``
+    Which effect drives the failures: per controller, the failure rate across the range of every
+    drawn parameter (:func:`~quadanalysis.robustness.chunks.effect_breakdown`).
+``completed_samples``, ``failures``
+    Draws whose results the statistics use, and the chunks that failed (``draws`` [first,
+    last], ``error``); ``failures`` is empty and ``completed_samples == samples`` unless a chunk
+    raised.
 ``verdict``
     ``smc_most_robust`` and the comparisons it rests on, with the cost beside it.
 ``timings``
-    Wall time of each part, s: ``monte_carlo_and_sweeps`` (their batches, run together),
-    ``batches`` (per batch, keyed by its controllers), ``stability_bounds``, ``coupled``.
+    What depends on the machine and the executor, never on the numbers: wall time of each
+    part, s (``monte_carlo`` over its chunks, ``sweeps``, ``stability_bounds``, ``coupled``,
+    ``elapsed_s`` for the whole campaign), and ``executor`` (``kind``, ``workers``,
+    ``scheduler``, ``chunk_size``, ``chunks``, ``checkpoint``, ``resumed_draws``,
+    ``peak_rss_mb`` of the busiest worker).
+
+The Monte-Carlo draws run in chunks (:mod:`~quadanalysis.robustness.chunks`) on an executor
+(:mod:`~quadanalysis.robustness.executors`: this process, local processes or Dask), beside the
+fixed parts (sweeps, PID stability bounds, coupled study) as tasks of their own, and can be kept
+in a checkpoint directory (:mod:`~quadanalysis.robustness.checkpoint`). Everything but
+``timings`` is identical for any executor, number of workers and chunk size.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -35,8 +52,18 @@ from dataclasses import replace
 from typing import Any
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
-from quadanalysis.robustness.campaign import monte_carlo_jobs, monte_carlo_summary, simulate_jobs
+from quadanalysis.robustness.campaign import progress_bar, simulate_jobs
+from quadanalysis.robustness.checkpoint import open_store
+from quadanalysis.robustness.chunks import (
+    CampaignPlan,
+    ChunkResult,
+    aggregate,
+    auto_chunk_size,
+    run_chunk,
+    with_robustness,
+)
 from quadanalysis.robustness.coupled import coupled_study
+from quadanalysis.robustness.executors import Task, TaskFailure, make_executor
 from quadanalysis.robustness.settings import RobustnessSettings, robustness_settings
 from quadanalysis.robustness.sweeps import pid_stability_sweeps, sweep_jobs, sweep_tables
 from quadanalysis.runs import Runner, as_runner
@@ -45,7 +72,10 @@ from quadanalysis.simulate import _jsonable
 
 __all__ = [
     "CAMPAIGN_PARTS",
+    "CAMPAIGN_TASKS",
     "campaign_part",
+    "campaign_task",
+    "format_campaign_notes",
     "format_campaign",
     "merge_campaign_parts",
     "robustness_summary",
@@ -67,6 +97,10 @@ def run_campaign(
     sweeps: bool = True,
     coupled: bool = True,
     controllers: tuple[str, ...] = CONTROLLER_NAMES,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | None = None,
+    chunk_size: int | None = None,
 ) -> dict[str, Any]:
     """The robustness campaign: Monte-Carlo, sweeps, coupled 6-DOF runs and the verdict.
 
@@ -77,10 +111,16 @@ def run_campaign(
     samples : int, optional
         Monte-Carlo draws per controller; default ``[robustness] samples`` (1000).
     progress : callable(str), optional
-        Called with "campaign <controller> ..." before each part.
+        Called with "campaign ..." lines: the fixed parts as they finish and a bar over the
+        chunks with draws per second and the time left (a line ending in "%").
     sweeps, coupled : bool
         Include the sweeps (and PID stability bounds) and the 6-DOF study.
     controllers : tuple of str
+    workers, scheduler, checkpoint, chunk_size : optional
+        How to run it (default: the ``[robustness]`` keys of the same names): local worker
+        processes (1: this process), a Dask scheduler address or "local", a checkpoint
+        directory (resumed if it holds this campaign), draws per chunk. None of them changes
+        a number outside ``timings``.
 
     Returns
     -------
@@ -90,12 +130,14 @@ def run_campaign(
     Raises
     ------
     ValueError
-        For an invalid ``[robustness]`` key or value (the message names it).
+        For an invalid ``[robustness]`` key or value, an executor that cannot be had or a
+        checkpoint of another campaign (the message names it).
     """
     runner = as_runner(config)
     settings = robustness_settings(runner.settings)
     samples = settings.samples if samples is None else samples
-    return _campaign(runner, settings, samples, progress, sweeps, coupled, controllers)
+    execution = _Execution.of(settings, workers, scheduler, checkpoint, chunk_size)
+    return _campaign(runner, settings, samples, progress, sweeps, coupled, controllers, execution)
 
 
 def robustness_summary(
@@ -104,11 +146,22 @@ def robustness_summary(
     progress: Progress = None,
     **options: Any,
 ) -> dict[str, Any]:
-    """:func:`run_campaign` for the report: ``samples`` defaults to ``report_samples`` (200)."""
+    """:func:`run_campaign` for the report: ``samples`` defaults to ``report_samples`` (200).
+
+    It runs in this process and in memory whatever ``[robustness] workers``, ``scheduler`` and
+    ``checkpoint`` say (those are for the command's large campaigns; the report reads one of
+    those with ``[report] campaign``). ``options``: ``sweeps``, ``coupled``, ``controllers``.
+    """
     runner = as_runner(config)
     settings = robustness_settings(runner.settings)
     samples = settings.report_samples if samples is None else samples
-    return run_campaign(runner, samples, progress, **options)
+    options.setdefault("sweeps", True)
+    options.setdefault("coupled", True)
+    options.setdefault("controllers", CONTROLLER_NAMES)
+    parts = (options.pop("sweeps"), options.pop("coupled"), options.pop("controllers"))
+    if options:
+        raise TypeError(f"robustness_summary() got unexpected options {sorted(options)}")
+    return _campaign(runner, settings, samples, progress, *parts, _Execution.in_process())
 
 
 def campaign_part(
@@ -126,18 +179,20 @@ def campaign_part(
     samples = settings.report_samples if samples is None else samples
     if part == "monte_carlo":
         alone = replace(settings, stability_check=False)
-        data = _campaign(runner, alone, samples, None, True, False, CONTROLLER_NAMES)
+        execution = _Execution.in_process()
+        data = _campaign(runner, alone, samples, None, True, False, CONTROLLER_NAMES, execution)
         data["settings"] = settings.to_dict()
         return data
     if part == "coupled":
         out: dict[str, Any] = {"timings": {}}
+        whole = with_robustness(runner.settings, settings)
         if settings.stability_check:
-            start = time.perf_counter()
-            out["bounds"] = pid_stability_sweeps(runner)
-            out["timings"]["stability_bounds"] = time.perf_counter() - start
-        start = time.perf_counter()
-        out["coupled"] = coupled_study(runner, settings, controllers=CONTROLLER_NAMES)
-        out["timings"]["coupled"] = time.perf_counter() - start
+            data = campaign_task(whole, "stability_bounds", CONTROLLER_NAMES)
+            out["timings"].update(data.pop("timings"))
+            out["bounds"] = data["bounds"]
+        data = campaign_task(whole, "coupled", CONTROLLER_NAMES)
+        out["timings"].update(data.pop("timings"))
+        out["coupled"] = data["coupled"]
         return _jsonable(out)
     raise ValueError(f"part={part!r} is unknown (allowed: {', '.join(CAMPAIGN_PARTS)})")
 
@@ -159,6 +214,77 @@ def merge_campaign_parts(parts: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return _jsonable(out)
 
 
+#: The fixed parts of a campaign that run as tasks beside its chunks (:func:`campaign_task`).
+CAMPAIGN_TASKS: tuple[str, ...] = ("sweeps", "stability_bounds", "coupled")
+
+
+def campaign_task(settings: Settings, part: str, controllers: tuple[str, ...]) -> dict[str, Any]:
+    """One fixed part of a campaign, JSON-ready, with its wall time under ``timings`` (s).
+
+    A pure function of its arguments (picklable, for any executor): ``"sweeps"`` gives
+    ``sweeps`` (every sweep, the controllers' values batched together) and ``theory``;
+    ``"stability_bounds"`` the PID stability-bound sweeps (``bounds``); ``"coupled"`` the 6-DOF
+    study. ``settings.robustness`` is the campaign's section.
+    """
+    runner = Runner(settings)
+    robustness = settings.robustness
+    start = time.perf_counter()
+    out: dict[str, Any]
+    if part == "sweeps":
+        jobs = sweep_jobs(robustness, controllers=controllers)
+        table = sweep_tables(robustness, jobs, simulate_jobs(runner, jobs))
+        out = {"sweeps": table, "theory": _theory(runner)}
+    elif part == "stability_bounds":
+        out = {"bounds": pid_stability_sweeps(runner)}
+    elif part == "coupled":
+        out = {"coupled": coupled_study(runner, robustness, controllers=controllers)}
+    else:
+        raise ValueError(f"part={part!r} is unknown (allowed: {', '.join(CAMPAIGN_TASKS)})")
+    out["timings"] = {part: time.perf_counter() - start}
+    return _jsonable(out)
+
+
+class _Execution:
+    """How a campaign runs (workers, scheduler, checkpoint, chunk size) and where each came
+    from, for messages: the flag if the caller gave it, else the ``[robustness]`` key."""
+
+    def __init__(self, **values: tuple[Any, str]) -> None:
+        self.values = values
+
+    @classmethod
+    def of(
+        cls,
+        settings: RobustnessSettings,
+        workers: int | None,
+        scheduler: str | None,
+        checkpoint: str | None,
+        chunk_size: int | None,
+    ) -> _Execution:
+        given = {"workers": workers, "scheduler": scheduler, "checkpoint": checkpoint,
+                 "chunk_size": chunk_size}  # fmt: skip
+        values = {}
+        for key, value in given.items():
+            flag = "--" + key.replace("_", "-")
+            if value is None:
+                value, flag = getattr(settings, key), f"config key [robustness] {key}"
+            values[key] = (value, flag)
+        return cls(**values)
+
+    @classmethod
+    def in_process(cls) -> _Execution:
+        """This process, in memory (the report's campaigns: small, and run in a report
+        worker already)."""
+        where = "the report's campaign"
+        return cls(workers=(1, where), scheduler=(None, where), checkpoint=(None, where),
+                   chunk_size=(None, where))  # fmt: skip
+
+    def value(self, key: str) -> Any:
+        return self.values[key][0]
+
+    def flag(self, key: str) -> str:
+        return self.values[key][1]
+
+
 def _campaign(
     config: Runner,
     settings: RobustnessSettings,
@@ -167,51 +293,226 @@ def _campaign(
     sweeps: bool,
     coupled: bool,
     controllers: tuple[str, ...],
+    execution: _Execution | None = None,
 ) -> dict[str, Any]:
+    """The campaign on ``execution``'s executor and store (see :func:`run_campaign`)."""
     if not (isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1):
         raise ValueError(f"samples={samples!r} is invalid: must be an integer >= 1")
-    timings: dict[str, Any] = {}
-    per_batch: dict[str, float] = {}
-    start = time.perf_counter()
-    # The Monte-Carlo draws and the sweep values of every controller go through one call, so
-    # that each controller's runs share batches (PID and SMC side by side); the numbers are
-    # those of separate batches (see simulate_jobs).
-    draws, mc_jobs = monte_carlo_jobs(settings, samples, controllers)
-    jobs = list(mc_jobs)
-    if sweeps:
-        jobs += sweep_jobs(settings, controllers=controllers)
-    results = simulate_jobs(config, jobs, progress=progress, timings=per_batch)
-    mc = monte_carlo_summary(draws, mc_jobs, results[: len(mc_jobs)], settings)
-    if sweeps:
-        table = sweep_tables(settings, jobs[len(mc_jobs) :], results[len(mc_jobs) :])
-    timings["monte_carlo_and_sweeps"] = time.perf_counter() - start
-    timings["batches"] = per_batch
-    out: dict[str, Any] = {
+    began = time.perf_counter()
+    execution = execution or _Execution.in_process()
+    whole = with_robustness(config.settings, settings)
+    executor = make_executor(
+        samples,
+        workers=execution.value("workers"),
+        scheduler=execution.value("scheduler"),
+        workers_flag=execution.flag("workers"),
+        scheduler_flag=execution.flag("scheduler"),
+    )
+    with executor:
+        size = execution.value("chunk_size") or auto_chunk_size(samples, executor.workers)
+        plan = CampaignPlan(whole, samples, tuple(controllers), size)
+        store = open_store(plan, execution.value("checkpoint"), execution.flag("checkpoint"))
+        try:
+            if store.chunk_size != plan.chunk_size:  # a resumed checkpoint keeps its chunks
+                plan = CampaignPlan(whole, samples, plan.controllers, store.chunk_size, plan.hash)
+            wanted = []
+            if sweeps:
+                wanted.append("sweeps")
+                if settings.stability_check and "pid" in controllers:
+                    wanted.append("stability_bounds")
+            if coupled:
+                wanted.append("coupled")
+            out, failures, timings = _execute(plan, store, executor, wanted, progress)
+        finally:
+            store.close()
+    parts = out.pop("parts")
+    result: dict[str, Any] = {
         "samples": samples,
         "seed": settings.seed,
         "settings": settings.to_dict(),
-        "summary": mc["summary"],
-        "draws": mc["draws"],
+        "summary": out["summary"],
+        "draws": out["draws"],
+        "effects": out["effects"],
+        "completed_samples": out["completed_samples"],
+        "failures": failures,
     }
-    if sweeps:
-        if settings.stability_check and "pid" in controllers:
-            start = time.perf_counter()
-            if progress is not None:
-                progress("campaign pid: stability-bound sweeps (mass, motor lag)")
-            bounds = pid_stability_sweeps(config)
+    if sweeps and "sweeps" in parts:
+        table = parts["sweeps"]["sweeps"]
+        if "stability_bounds" in parts:
+            bounds = parts["stability_bounds"]["bounds"]
             table["mass"]["pid"]["stability"] = bounds["mass"]
             table["motor_lag"]["pid"]["stability"] = bounds["motor_lag"]
-            timings["stability_bounds"] = time.perf_counter() - start
-        out["sweeps"] = table
-        out["theory"] = _theory(config)
-    if coupled:
-        start = time.perf_counter()
-        out["coupled"] = coupled_study(config, settings, controllers=controllers,
-                                       progress=progress)  # fmt: skip
-        timings["coupled"] = time.perf_counter() - start
-    out["verdict"] = robustness_verdict(out)
-    out["timings"] = timings
-    return _jsonable(out)
+        result["sweeps"] = table
+        result["theory"] = parts["sweeps"]["theory"]
+    if coupled and "coupled" in parts:
+        result["coupled"] = parts["coupled"]["coupled"]
+    result["verdict"] = robustness_verdict(result)
+    result = _jsonable(result)
+    if not failures:
+        store.finish(result)
+    timings["elapsed_s"] = time.perf_counter() - began
+    timings["executor"] = {
+        **executor.describe(),
+        "chunk_size": plan.chunk_size,
+        "chunks": len(plan.chunks()),
+        "checkpoint": None if store.directory is None else str(store.directory),
+        "resumed_draws": store.resumed_draws,
+        "peak_rss_mb": timings.pop("peak_rss_mb", None),
+    }
+    result["timings"] = _jsonable(timings)
+    return result
+
+
+def _execute(
+    plan: CampaignPlan,
+    store: Any,
+    executor: Any,
+    wanted: list[str],
+    progress: Progress,
+) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
+    """Run the missing chunks and parts of ``plan`` on ``executor``, keep them in ``store``;
+    the aggregate, the failed chunks and the timings."""
+    settings, controllers = plan.settings, plan.controllers
+    parts = store.parts()
+    tasks = [
+        Task(("part", name), campaign_task, (settings, name, controllers))
+        for name in wanted
+        if name not in parts
+    ]
+    chunks = plan.chunks()
+    done = store.done_chunks()
+    todo = [c for c in chunks if c.index not in done]
+    tasks += [
+        Task(("chunk", c.index), run_chunk, (settings, controllers, c.start, c.stop, c.index))
+        for c in todo
+    ]
+    timings: dict[str, Any] = {}
+    failures: dict[int, dict[str, Any]] = {}
+    part_failures: dict[str, str] = {}
+    total_draws = plan.samples
+    finished_draws = store.completed_draws()
+    new_draws = 0
+    chunk_seconds = 0.0
+    peak = 0.0
+    started = time.perf_counter()
+    say = progress or (lambda _line: None)
+    if todo and progress is not None:
+        resumed = f", {finished_draws} resumed" if finished_draws else ""
+        say(f"campaign {'+'.join(controllers)}: {plan.samples} draws in {len(chunks)} chunks of "
+            f"{plan.chunk_size}{resumed} on {_describe(executor)}")  # fmt: skip
+    for key, outcome in executor.run(tasks):
+        kind, name = key
+        if kind == "part":
+            if isinstance(outcome, TaskFailure):
+                part_failures[name] = outcome.error
+                say(f"campaign: {name.replace('_', ' ')} FAILED: {outcome.error}")
+                continue
+            timings.update(outcome.pop("timings", {}))
+            # the same JSON round trip as a resumed part, so both give the same numbers
+            outcome = json.loads(json.dumps(outcome, allow_nan=False))
+            store.put_part(name, outcome)
+            parts[name] = outcome
+            say(f"campaign: {name.replace('_', ' ')} done")
+            continue
+        chunk = chunks[name]
+        if isinstance(outcome, TaskFailure):
+            failures[name] = {"draws": [chunk.start, chunk.stop - 1], "error": outcome.error}
+            say(f"campaign: {chunk.label()} FAILED: {outcome.error}")
+            continue
+        if not isinstance(outcome, ChunkResult) or (outcome.start, outcome.stop) != (
+            chunk.start,
+            chunk.stop,
+        ):  # pragma: no cover - the chunk function returns its own draws
+            raise RuntimeError(f"{chunk.label()} returned another chunk's results")
+        store.put_chunk(outcome)
+        chunk_seconds += outcome.elapsed_s
+        peak = max(peak, outcome.peak_rss_mb)
+        new_draws += chunk.draws
+        finished_draws += chunk.draws
+        if progress is not None:
+            say(_progress_line(finished_draws, total_draws, new_draws, started, len(chunks),
+                               len(store.done_chunks())))  # fmt: skip
+    if todo:
+        timings["monte_carlo"] = chunk_seconds
+    timings["peak_rss_mb"] = peak or None
+    completed = store.completed_draws()
+    if completed:
+        out = aggregate(plan, store.column, completed)
+    else:  # every chunk failed: nothing to summarise, the failures say why
+        out = {"summary": {}, "draws": {}, "effects": {}}
+    out["completed_samples"] = completed
+    out["parts"] = parts
+    listed = [failures[i] for i in sorted(failures)]
+    listed += [{"part": name, "error": error} for name, error in sorted(part_failures.items())]
+    return out, listed, timings
+
+
+def _describe(executor: Any) -> str:
+    info = executor.describe()
+    if info["kind"] == "in-process":
+        return "this process"
+    if info["kind"] == "processes":
+        return f"{info['workers']} local processes"
+    return f"Dask ({info['scheduler']}, {info['workers']} workers)"
+
+
+def _progress_line(
+    finished: int, total: int, new: int, started: float, chunks: int, chunks_done: int
+) -> str:
+    """ "campaign: 12/40 chunks, 310 draws/s, 0:00:42 left [#####---] 30 %"."""
+    elapsed = max(time.perf_counter() - started, 1e-9)
+    rate = new / elapsed
+    left = (total - finished) / rate if rate > 0 else math.inf
+    clock = "?" if not math.isfinite(left) else _clock(left)
+    return (
+        f"campaign: {chunks_done}/{chunks} chunks, {rate:,.0f} draws/s, {clock} left "
+        f"{progress_bar(finished / total)}"
+    )
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+def format_campaign_notes(campaign: dict[str, Any]) -> str:
+    """The lines :func:`format_campaign` leaves out: what drives each controller's failures,
+    the chunks that failed and how the campaign ran."""
+    lines: list[str] = []
+    effects = campaign.get("effects", {}).get("controllers", {})
+    if effects:
+        lines.append("Failures by effect (failure rate across each drawn range, driver first):")
+        for name, entry in effects.items():
+            if not entry["failures"]:
+                lines.append(f"  {name:<5} no failures")
+                continue
+            spreads = ", ".join(
+                f"{e} {entry['by_effect'][e]['spread']:.2f}" for e in entry["ranking"]
+            )
+            lines.append(
+                f"  {name:<5} {entry['failures']} failures, driver {entry['driver'] or '-'} "
+                f"(spread {spreads})"
+            )
+    for failure in campaign.get("failures", []):
+        what = (
+            f"part {failure['part']}"
+            if "part" in failure
+            else f"chunk: draws {failure['draws'][0]}-{failure['draws'][1]}"
+        )
+        lines.append(f"FAILED {what}: {failure['error']}")
+    if campaign.get("failures"):
+        lines.append(
+            f"Statistics over {campaign['completed_samples']} of {campaign['samples']} draws"
+        )
+    executor = campaign.get("timings", {}).get("executor")
+    if executor:
+        where = executor["kind"] + (f" {executor['scheduler']}" if executor["scheduler"] else "")
+        lines.append(
+            f"Ran on {where}, {executor['workers']} worker(s), {executor['chunks']} chunks of "
+            f"{executor['chunk_size']} draws"
+            + (f", checkpoint {executor['checkpoint']}" if executor["checkpoint"] else "")
+        )
+    return "\n".join(lines)
 
 
 def _theory(runner: Runner) -> dict[str, Any]:

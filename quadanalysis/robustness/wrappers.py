@@ -31,9 +31,15 @@ __all__ = [
 ]
 
 
-def noise_seed(seed: int, run: int) -> list[int]:
-    """Entropy of run ``run``'s noise generator: ``default_rng([seed, 1, run])``."""
-    return [int(seed), 1, int(run)]
+def noise_seed(seed: int, run: int) -> np.random.SeedSequence:
+    """Seed of run ``run``'s noise generator: ``SeedSequence(seed, spawn_key=(run, 1))``.
+
+    Draw ``run`` of a campaign owns the streams ``SeedSequence(seed, spawn_key=(run, k))``
+    (the children of ``SeedSequence(seed, spawn_key=(run,))``): k = 0 draws its parameters
+    (:func:`quadanalysis.robustness.campaign.draw_seed`), k = 1 its measurement noise, so
+    both depend on the draw's index only, never on the chunk or the process it runs in.
+    """
+    return np.random.SeedSequence(int(seed), spawn_key=(int(run), 1))
 
 
 class ControllerWrapper(AltitudeController):

@@ -41,6 +41,23 @@ Sweeps (one parameter at a time, every other effect off except saturation): ``sw
 ``motor_lag_sweep`` ([0, 0.3] s), ``noise_sweep`` ([0, 15], a factor on (noise_z,
 noise_z_dot)); ``stability_check`` (true): the PID stability-bound sweeps.
 
+Execution (how a campaign runs; none of them changes a number, so none is part of the settings
+hash a checkpoint records, nor of :meth:`RobustnessSettings.to_dict`):
+
+=====================  ==============  ==========================================================
+key                    default         meaning
+=====================  ==============  ==========================================================
+workers                "auto"          local worker processes; "auto": this process for up to
+                                       ``AUTO_IN_PROCESS_SAMPLES`` draws, else one per core; 1
+                                       runs in this process
+scheduler              (none)          a Dask distributed scheduler, ``"tcp://host:8786"``, or
+                                       ``"local"`` for a LocalCluster on 127.0.0.1 (needs the
+                                       optional extra ``distributed``)
+chunk_size             "auto"          draws per chunk (the unit of work, of progress and of a
+                                       checkpoint)
+checkpoint             (none)          directory for finished chunks; the same command resumes
+=====================  ==============  ==========================================================
+
 Coupled 6-DOF: ``coupled_tilts_deg`` ([10, 20, 30], initial roll), ``coupled_duration`` (5 s),
 ``torque_disturbance`` (0.5 N·m roll torque), ``torque_start`` (1 s), ``torque_duration``
 (0.1 s), ``attitude_natural_frequency`` (10 rad/s), ``attitude_damping`` (0.7).
@@ -49,12 +66,27 @@ Coupled 6-DOF: ``coupled_tilts_deg`` ([10, 20, 30], initial roll), ``coupled_dur
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from quadanalysis.settings.errors import ConfigError
 
-__all__ = ["EFFECTS", "RobustnessSettings", "robustness_settings"]
+__all__ = [
+    "AUTO_IN_PROCESS_SAMPLES",
+    "EFFECTS",
+    "EXECUTION_KEYS",
+    "RobustnessSettings",
+    "check_scheduler",
+    "robustness_settings",
+]
+
+#: Keys of ``[robustness]`` that choose how a campaign runs, never what it computes.
+EXECUTION_KEYS: tuple[str, ...] = ("workers", "scheduler", "chunk_size", "checkpoint")
+
+#: Largest campaign that ``workers = "auto"`` runs in this process (draws per controller):
+#: below it, starting worker processes costs more than it saves.
+AUTO_IN_PROCESS_SAMPLES = 1000
 
 #: Names of the effects that ``effects`` switches.
 EFFECTS: tuple[str, ...] = (
@@ -107,16 +139,27 @@ class RobustnessSettings:
     torque_duration: float = 0.1
     attitude_natural_frequency: float = 10.0
     attitude_damping: float = 0.7
+    workers: int | None = None
+    scheduler: str | None = None
+    chunk_size: int | None = None
+    checkpoint: str | None = None
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def enabled(self, effect: str) -> bool:
         """Whether ``effect`` (one of :data:`EFFECTS`) is switched on."""
         return effect in self.effects
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain data (lists for tuples), for JSON."""
+    def to_dict(self, *, execution: bool = False) -> dict[str, Any]:
+        """Plain data (lists for tuples), for JSON.
+
+        ``execution=True`` keeps the :data:`EXECUTION_KEYS` (left out by default: they do not
+        change any number, so a campaign's output does not depend on them).
+        """
         out = asdict(self)
         out.pop("extra")
+        if not execution:
+            for key in EXECUTION_KEYS:
+                out.pop(key)
         return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
 
 
@@ -173,6 +216,23 @@ def _range(key: str, value: Any, minimum: float | None, inclusive: bool) -> tupl
         relation = ">=" if inclusive else ">"
         raise _bad(key, value, f"both ends must be {relation} {minimum:g}")
     return low, high
+
+
+_SCHEDULER = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+)(:[0-9]{1,5})?/?$")
+
+
+def check_scheduler(value: Any) -> str | None:
+    """Why ``value`` is not a scheduler address (None when it is one).
+
+    Allowed: ``"local"`` (a LocalCluster on this machine) or ``tcp://host[:port]`` /
+    ``tls://host[:port]`` (an existing Dask distributed scheduler; port 8786 by default).
+    """
+    if value == "local":
+        return None
+    match = _SCHEDULER.match(value) if isinstance(value, str) else None
+    if match and (match.group(3) is None or 1 <= int(match.group(3)[1:]) <= 65535):
+        return None
+    return 'must be "local" or a scheduler address tcp://host[:port]'
 
 
 def robustness_settings(source: Any = None) -> RobustnessSettings:
@@ -243,6 +303,21 @@ def robustness_settings(source: Any = None) -> RobustnessSettings:
             if not ok or any(v not in EFFECTS for v in value):
                 raise _bad(key, value, f"must be a list of effect names ({', '.join(EFFECTS)})")
             values[key] = tuple(v for v in EFFECTS if v in value)
+        elif key in ("workers", "chunk_size"):
+            if value == "auto":
+                continue
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise _bad(key, value, 'must be an integer >= 1 or "auto"')
+            values[key] = int(value)
+        elif key == "scheduler":
+            reason = check_scheduler(value)
+            if reason is not None:
+                raise _bad(key, value, reason)
+            values[key] = value
+        elif key == "checkpoint":
+            if not (isinstance(value, str) and value.strip()):
+                raise _bad(key, value, "must be a directory path (a non-empty string)")
+            values[key] = value
         elif key == "coupled_tilts_deg":
             ok = isinstance(value, list | tuple) and len(value) >= 1
             if not ok or not all(_is_number(v) and 0 <= v < 80 for v in value):
