@@ -133,16 +133,17 @@ def _peak_rss_mb() -> float:
 def auto_chunk_size(samples: int, workers: int) -> int:
     """Draws per chunk when ``chunk_size`` is "auto".
 
-    Large enough that a batch amortises the engine's per-step cost (a few hundred runs share one
-    loop) and that a chunk's overhead (a task, a checkpoint file) stays small, small enough
-    that every worker gets several chunks (load balance, progress, little work lost when a
-    campaign is killed): 250 draws, fewer when the workers would otherwise get under four
-    chunks each (never under 25), more for campaigns of millions of draws (at most 2000).
+    Large enough that a batch amortises the engine's per-step cost (250 draws run about 2.5
+    times cheaper per draw than 50 on the numpy engine) and that a chunk's overhead (a task, a
+    checkpoint file) stays small; with several workers, small enough that each gets at least
+    four chunks (load balance, progress, little work lost when a campaign is killed; never
+    under 25 draws). Campaigns of millions of draws take up to 2000 draws a chunk, so that
+    they have no more than about 64 chunks per worker.
     """
-    per_worker = max(1, math.ceil(samples / (4 * max(1, workers))))
-    size = min(250, max(25, per_worker))
+    workers = max(1, workers)
+    size = 250 if workers == 1 else min(250, max(25, math.ceil(samples / (4 * workers))))
     if samples >= 2_000_000:
-        size = min(2000, max(size, samples // (64 * max(1, workers))))
+        size = min(2000, max(size, samples // (64 * workers)))
     return max(1, min(size, samples))
 
 
