@@ -29,6 +29,7 @@ from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLER
 from quadanalysis.paper import evaluate_claims, extra_metrics, verdict_counts
 from quadanalysis.params import PARAMETER_SOURCES, PARAMETER_UNITS, QuadParams
 from quadanalysis.provenance import provenance
+from quadanalysis.robustness.checkpoint import report_campaign
 from quadanalysis.robustness.summary import (
     CAMPAIGN_PARTS,
     campaign_part,
@@ -470,8 +471,10 @@ def run_study(
             progress(step)
 
     include_robustness = settings.report.robustness
+    # [report] campaign: a finished campaign read from its checkpoint, not computed here
+    stored_campaign = include_robustness and settings.report.campaign is not None
     pending = None
-    if include_robustness and executor is not None:
+    if include_robustness and executor is not None and not stored_campaign:
         # the campaign's two independent parts run side by side on the workers
         pending = {
             part: executor.submit(robustness_part_job, settings, part) for part in CAMPAIGN_PARTS
@@ -551,7 +554,9 @@ def run_study(
         robustness = part(
             "robustness",
             lambda: (
-                _shown(merge_campaign_parts({p: f.result() for p, f in pending.items()}))
+                _shown(report_campaign(settings))
+                if stored_campaign
+                else _shown(merge_campaign_parts({p: f.result() for p, f in pending.items()}))
                 if pending is not None
                 else robustness_job(settings)
             ),

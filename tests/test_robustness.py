@@ -375,7 +375,10 @@ def test_run_campaign_output_is_strict_json_with_the_documented_keys() -> None:
         assert "first_failure" in data["sweeps"]["disturbance"][name]
         assert "altitude_loss" in data["coupled"][name]["tilt 20 deg"]
     assert isinstance(data["verdict"]["smc_most_robust"], bool)
-    assert any(m.startswith("campaign smc") for m in messages)
+    # the chunks announce every controller they run, then a bar over the chunks to 100 %
+    assert any(m.startswith("campaign ") and "smc" in m.split(":")[0] for m in messages)
+    assert [m for m in messages if m.endswith("%")][-1].endswith("100 %")
+    assert data["failures"] == [] and data["completed_samples"] == 3
     table = format_campaign(campaign)
     assert "Verdict: SMC is the most robust" in table and "success_rate" in table
 

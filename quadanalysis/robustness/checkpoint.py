@@ -38,6 +38,7 @@ __all__ = [
     "MemoryStore",
     "load_campaign",
     "open_store",
+    "report_campaign",
 ]
 
 #: Name of the finished campaign's result in a checkpoint directory.
@@ -313,4 +314,32 @@ def load_campaign(directory: str | Path, what: str = "campaign") -> dict[str, An
         ) from None
     if not isinstance(data, dict) or "summary" not in data:
         raise CheckpointError(f"{what}={str(directory)!r}: {CAMPAIGN_FILE} is not a campaign")
+    return data
+
+
+def report_campaign(settings: Any) -> dict[str, Any]:
+    """The finished campaign ``[report] campaign`` names, checked against ``settings``.
+
+    Raises
+    ------
+    CheckpointError
+        No finished campaign there, or one computed with other settings (its settings hash,
+        recorded in the manifest, differs from this config's).
+    """
+    from quadanalysis.robustness.chunks import campaign_hash
+
+    directory = Path(settings.report.campaign)
+    what = "config key [report] campaign"
+    data = load_campaign(directory, what)
+    try:
+        manifest = json.loads((directory / _MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise CheckpointError(f"{what}={str(directory)!r}: its {_MANIFEST} is unreadable") from None
+    controllers = tuple(manifest.get("controllers", ()))
+    expected = campaign_hash(settings, controllers)
+    if manifest.get("settings_hash") != expected:
+        raise CheckpointError(
+            f"{what}={str(directory)!r} was computed with other settings (settings hash "
+            f"{manifest.get('settings_hash')!r}; this config gives {expected!r})"
+        )
     return data

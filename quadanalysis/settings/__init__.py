@@ -115,10 +115,17 @@ class ReportSettings:
     crosscheck : {"auto", True, False}
         Include the independent cross-check against RotorPy (appendix): "auto" when the
         optional extra ``xval`` is installed.
+    campaign : str or None
+        A checkpoint directory of a finished ``quadanalysis robustness --checkpoint DIR``
+        campaign whose result the report shows instead of computing its own
+        ``report_samples`` draws (a path relative to the config file's directory, stored
+        resolved). It must hold a finished campaign (``campaign.json``); the report checks that
+        it was computed with this config's settings.
     """
 
     robustness: bool = True
     crosscheck: bool | str = "auto"
+    campaign: str | None = None
 
 
 def _default_controllers() -> dict[str, Any]:
@@ -247,11 +254,40 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
     return SimulationSettings(**values)
 
 
-def _report(data: dict[str, Any]) -> ReportSettings:
+#: The file a finished campaign's checkpoint directory holds (``quadanalysis.robustness.
+#: checkpoint.CAMPAIGN_FILE``; named here too because settings come before the analyses).
+_CAMPAIGN_FILE = "campaign.json"
+
+
+def _report_campaign(value: Any, path: str | None) -> str:
+    """``[report] campaign``, resolved against the config file's directory and checked to hold
+    a finished campaign."""
+    if not (isinstance(value, str) and value.strip()):
+        raise ConfigError(
+            f"config key [report] campaign={value!r} is invalid: must be the checkpoint "
+            "directory of a finished campaign (a non-empty string)"
+        )
+    directory = Path(value).expanduser()
+    if not directory.is_absolute() and path is not None:
+        directory = Path(path).resolve().parent / directory
+    if not (directory / _CAMPAIGN_FILE).is_file():
+        raise ConfigError(
+            f"config key [report] campaign={value!r} is invalid: {str(directory)!r} holds no "
+            f"finished campaign (no {_CAMPAIGN_FILE}; run quadanalysis robustness --checkpoint "
+            "DIR to the end first)"
+        )
+    return str(directory.resolve())
+
+
+def _report(data: dict[str, Any], path: str | None = None) -> ReportSettings:
     allowed = tuple(f.name for f in fields(ReportSettings))
-    for key, value in data.items():
+    data = dict(data)
+    for key, value in list(data.items()):
         if key not in allowed:
             raise _unknown("[report] ", key, allowed)
+        if key == "campaign":
+            data[key] = _report_campaign(value, path)
+            continue
         if key == "crosscheck" and value == "auto":
             continue
         if key == "crosscheck" and not isinstance(value, bool):
@@ -371,7 +407,7 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
         controllers[name] = settings
         sample_times[name] = (sample_time, derived)
     robustness = robustness_settings(dict(data.get("robustness", {})))
-    report = _report(data.get("report", {}))
+    report = _report(data.get("report", {}), path)
     _check_sample_times(sample_times, simulation, robustness, given)
     return Settings(
         vehicle=vehicle,
