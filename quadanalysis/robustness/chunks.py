@@ -338,8 +338,8 @@ def effect_breakdown(
     Returns
     -------
     dict
-        ``bins``; ``parameters.<effect>`` ({draw, unit, edges}); ``not_attributed`` (effects on
-        in every draw alike); ``controllers.<name>`` ({failures, failure_rate, driver,
+        ``bins``; ``parameters.<effect>`` ({draw, unit, edges}); ``not_attributed`` (effects in
+        force in every draw alike); ``controllers.<name>`` ({failures, failure_rate, driver,
         ranking, by_effect.<effect>: {draws, failures, failure_rate, spread, worst_bin}}).
     """
     parameters: dict[str, Any] = {}
@@ -354,8 +354,12 @@ def effect_breakdown(
         scaled = np.floor((values - low) / (high - low) * bins)
         indices[effect] = np.clip(scaled, 0, bins - 1).astype(np.intp)
         parameters[effect] = {"draw": draw, "unit": unit, "edges": edges.tolist()}
-    varied = set(parameters)
-    constant = [e for e in settings.effects if e not in varied and e not in EFFECT_PARAMETERS]
+    active = {
+        "noise": settings.noise_z > 0.0 or settings.noise_z_dot > 0.0,
+        "delay": settings.delay_samples > 0,
+        "saturation": settings.saturate,
+    }
+    constant = [e for e in settings.effects if active.get(e, False)]
     per_controller: dict[str, Any] = {}
     for name in controllers:
         failed = ~column(f"{name}.success")
