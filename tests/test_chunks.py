@@ -217,7 +217,8 @@ def test_plan_chunks_cover_every_draw_once() -> None:
 
 @pytest.mark.parametrize(
     "samples, workers, expected",
-    [(200, 1, 200), (3000, 1, 250), (400, 2, 50), (3000, 2, 250), (40, 8, 25), (10, 4, 10),
+    [(200, 1, 200), (3000, 1, 250), (400, 2, 100), (3000, 2, 250), (40, 8, 40), (10, 4, 10),
+     (1000, 8, 100),
      (10_000_000, 2, 2000), (10_000_000, 64, 2000), (4_000_000, 64, 976)],
 )  # fmt: skip
 def test_auto_chunk_size(samples: int, workers: int, expected: int) -> None:

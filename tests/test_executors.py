@@ -121,9 +121,8 @@ def test_executor_choice() -> None:
 
 def run_cli(*args: str, block_dask: bool = False) -> subprocess.CompletedProcess:
     code = (
-        ("import sys; sys.modules['distributed'] = None\n" if block_dask else "")
-        + "import sys\nfrom quadanalysis.cli import main\nsys.exit(main(sys.argv[1:]))\n"
-    )
+        "import sys; sys.modules['distributed'] = None\n" if block_dask else ""
+    ) + "import sys\nfrom quadanalysis.cli import main\nsys.exit(main(sys.argv[1:]))\n"
     env = {**os.environ, "PYTHONHASHSEED": "0"}
     return subprocess.run(
         [sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=300

@@ -126,8 +126,20 @@ class ChunkResult:
 
 
 def _peak_rss_mb() -> float:
+    """Peak resident memory of this process, MB.
+
+    Linux's ``VmHWM`` where it exists: ``ru_maxrss`` carries the parent's peak over the fork
+    and exec that start a worker process, so it would report the parent's memory.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024  # kB
+    except OSError:
+        pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / 2**20 if sys.platform == "darwin" else peak / 1024  # bytes there, KB here
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024  # bytes there, kB here
 
 
 def auto_chunk_size(samples: int, workers: int) -> int:
@@ -135,13 +147,13 @@ def auto_chunk_size(samples: int, workers: int) -> int:
 
     Large enough that a batch amortises the engine's per-step cost (250 draws run about 2.5
     times cheaper per draw than 50 on the numpy engine) and that a chunk's overhead (a task, a
-    checkpoint file) stays small; with several workers, small enough that each gets at least
-    four chunks (load balance, progress, little work lost when a campaign is killed; never
-    under 25 draws). Campaigns of millions of draws take up to 2000 draws a chunk, so that
-    they have no more than about 64 chunks per worker.
+    checkpoint file) stays small: 250 draws. With several workers, fewer (never under 100) when
+    each worker would otherwise get under two chunks (load balance). Campaigns of millions of
+    draws take up to 2000 draws a chunk, so that they have no more than about 64 chunks per
+    worker.
     """
     workers = max(1, workers)
-    size = 250 if workers == 1 else min(250, max(25, math.ceil(samples / (4 * workers))))
+    size = 250 if workers == 1 else min(250, max(100, math.ceil(samples / (2 * workers))))
     if samples >= 2_000_000:
         size = min(2000, max(size, samples // (64 * workers)))
     return max(1, min(size, samples))
@@ -261,8 +273,9 @@ def run_chunk(
         metrics["solver_failures"] = failures
         for key, dtype in CONTROLLER_COLUMNS.items():
             columns[f"{job.name}.{key}"] = np.ascontiguousarray(metrics[key], dtype=dtype)
+    peak = _peak_rss_mb()  # with the traces still held: the chunk's own peak
     del results  # the traces: only the reduced columns leave a chunk
-    return ChunkResult(index, start, stop, columns, time.perf_counter() - began, _peak_rss_mb())
+    return ChunkResult(index, start, stop, columns, time.perf_counter() - began, peak)
 
 
 class _Columns(Mapping):
