@@ -6,7 +6,13 @@ One job per module:
 * :mod:`~quadanalysis.robustness.plants` — off-nominal plants (mass, thrust factor, forces,
   gusts, motor lag; a 6-DOF plant with a roll-torque pulse).
 * :mod:`~quadanalysis.robustness.wrappers` — measurement noise, output delay, multi-rate.
-* :mod:`~quadanalysis.robustness.campaign` — seeded Monte-Carlo draws and batch statistics.
+* :mod:`~quadanalysis.robustness.campaign` — seeded Monte-Carlo draws (one stream per draw)
+  and batch statistics.
+* :mod:`~quadanalysis.robustness.chunks` — a campaign as chunks: pure functions of (settings,
+  draw indices) returning per-draw metrics; exact aggregation; the per-effect breakdown.
+* :mod:`~quadanalysis.robustness.executors` — this process, local processes, Dask distributed.
+* :mod:`~quadanalysis.robustness.checkpoint` — finished chunks in memory or in a checkpoint
+  directory (atomic files, resume).
 * :mod:`~quadanalysis.robustness.sweeps` — one-parameter sweeps, PID stability bounds.
 * :mod:`~quadanalysis.robustness.coupled` — the altitude laws on the 6-DOF model.
 * :mod:`~quadanalysis.robustness.summary` — :func:`run_campaign`, :func:`robustness_summary`,
