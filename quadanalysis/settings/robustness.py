@@ -13,7 +13,8 @@ samples                1000            Monte-Carlo draws per controller for the 
 report_samples         200             draws used by :func:`robustness_summary` for the report
                                        (Monte-Carlo part about 5-9 s for the three controllers
                                        on the shared 2-core machine; see bench_robustness.py)
-seed                   20240607        seed of ``numpy.random.default_rng``
+seed                   20240607        the campaign's seed: draw i's parameters and noise come
+                                       from ``numpy.random.SeedSequence(seed, spawn_key=(i, k))``
 effects                all             effects switched on: any of ``mass``, ``thrust_factor``,
                                        ``disturbance``, ``gust``, ``motor_lag``, ``noise``,
                                        ``delay``, ``saturation``
