@@ -115,6 +115,9 @@ class ChunkResult:
         Wall time of the chunk, s (timing only: not part of any result).
     peak_rss_mb : float
         Peak resident memory of the process that ran it, MB (timing only).
+    cpu_s : float
+        CPU time of the chunk, s (timing only: beside ``elapsed_s`` it tells waiting for a
+        core on a busy machine from work).
     """
 
     index: int
@@ -123,6 +126,7 @@ class ChunkResult:
     columns: dict[str, np.ndarray]
     elapsed_s: float = 0.0
     peak_rss_mb: float = 0.0
+    cpu_s: float = 0.0
 
 
 def _peak_rss_mb() -> float:
@@ -255,7 +259,7 @@ def run_chunk(
     ChunkResult
         Columns :data:`DRAW_COLUMNS` and, per controller, :data:`CONTROLLER_COLUMNS`.
     """
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     if not (0 <= start < stop):
         raise ValueError(f"draws {start}..{stop} are invalid: need 0 <= start < stop")
     robustness = settings.robustness
@@ -275,7 +279,9 @@ def run_chunk(
             columns[f"{job.name}.{key}"] = np.ascontiguousarray(metrics[key], dtype=dtype)
     peak = _peak_rss_mb()  # with the traces still held: the chunk's own peak
     del results  # the traces: only the reduced columns leave a chunk
-    return ChunkResult(index, start, stop, columns, time.perf_counter() - began, peak)
+    return ChunkResult(
+        index, start, stop, columns, time.perf_counter() - began, peak, time.process_time() - cpu
+    )
 
 
 class _Columns(Mapping):

@@ -30,10 +30,10 @@ report, fewer samples by default) return the same structure:
     ``smc_most_robust`` and the comparisons it rests on, with the cost beside it.
 ``timings``
     What depends on the machine and the executor, never on the numbers: wall time of each
-    part, s (``monte_carlo`` over its chunks, ``sweeps``, ``stability_bounds``, ``coupled``,
-    ``elapsed_s`` for the whole campaign), and ``executor`` (``kind``, ``workers``,
-    ``scheduler``, ``chunk_size``, ``chunks``, ``checkpoint``, ``resumed_draws``,
-    ``peak_rss_mb`` of the busiest worker).
+    part, s (``monte_carlo`` over its chunks and ``monte_carlo_cpu`` their CPU time,
+    ``sweeps``, ``stability_bounds``, ``coupled``, ``elapsed_s`` for the whole campaign), and
+    ``executor`` (``kind``, ``workers``, ``scheduler``, ``chunk_size``, ``chunks``,
+    ``checkpoint``, ``resumed_draws``, ``peak_rss_mb`` of the busiest worker).
 
 The Monte-Carlo draws run in chunks (:mod:`~quadanalysis.robustness.chunks`) on an executor
 (:mod:`~quadanalysis.robustness.executors`: this process, local processes or Dask), beside the
@@ -392,7 +392,7 @@ def _execute(
     total_draws = plan.samples
     finished_draws = store.completed_draws()
     new_draws = 0
-    chunk_seconds = 0.0
+    chunk_seconds = chunk_cpu = 0.0
     peak = 0.0
     started = time.perf_counter()
     say = progress or (lambda _line: None)
@@ -426,6 +426,7 @@ def _execute(
             raise RuntimeError(f"{chunk.label()} returned another chunk's results")
         store.put_chunk(outcome)
         chunk_seconds += outcome.elapsed_s
+        chunk_cpu += outcome.cpu_s
         peak = max(peak, outcome.peak_rss_mb)
         new_draws += chunk.draws
         finished_draws += chunk.draws
@@ -434,6 +435,7 @@ def _execute(
                                len(store.done_chunks())))  # fmt: skip
     if todo:
         timings["monte_carlo"] = chunk_seconds
+        timings["monte_carlo_cpu"] = chunk_cpu
     timings["peak_rss_mb"] = peak or None
     completed = store.completed_draws()
     if completed:
