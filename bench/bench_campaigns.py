@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import tracemalloc
@@ -141,11 +142,25 @@ def run(quick: bool = False, draws: int | None = None, chunk_size: int | None = 
             "executor": executor,
             "identical": same,
             "chunk_compute_s": campaign["timings"]["monte_carlo"],
+            "chunk_cpu_s": campaign["timings"]["monte_carlo_cpu"],
+            "load_average_after": os.getloadavg(),
         }
         if label != "1 process":
             workers = executor["workers"]
             overhead = (wall * workers - campaign["timings"]["monte_carlo"]) / executor["chunks"]
             details[label]["overhead_per_chunk_s"] = overhead
+            busy = campaign["timings"]["monte_carlo"] / (wall * workers)
+            slower = campaign["timings"]["monte_carlo"] / compute
+            cpu = campaign["timings"]["monte_carlo_cpu"] / serial["timings"]["monte_carlo_cpu"]
+            rows.append(
+                Row(
+                    section,
+                    f"worker time in chunks, {label}",
+                    _one(100 * busy, "%"),
+                    note=f"chunks took {slower:.2f}x their 1-process wall time and {cpu:.2f}x "
+                    "its CPU time (above 1: a busy machine)",
+                )
+            )
             rows.append(
                 Row(
                     section,
