@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: test report bench lint format venv clean xval
+.PHONY: test report bench lint format venv clean xval distributed
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,12 @@ report: $(STAMP)
 xval: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,xval]'
 	$(BIN)/python -m pytest -q tests/test_xval.py tests/test_xval_conventions.py
+
+# Campaigns on Dask distributed: installs the optional extra `distributed` and runs the executor
+# tests, whose Dask case `make test` skips without it.
+distributed: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,distributed]'
+	$(BIN)/python -m pytest -q tests/test_executors.py
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "bench extra (cvxpy, clarabel) not installable: comparisons against cvxpy are skipped"

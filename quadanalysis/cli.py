@@ -104,15 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
     rob.add_argument("--samples", type=_positive_int, default=None)
     rob.add_argument("--json", action="store_true")
     rob.add_argument("--quiet", action="store_true")
-    where = rob.add_mutually_exclusive_group()
-    where.add_argument(
+    rob.add_argument(
         "--workers",
         type=_positive_int,
         default=None,
-        help="local worker processes (1: this process; default: this process up to 1000 "
-        "draws, else one per core)",
+        help="local worker processes, or the size of --scheduler local (1: this process; "
+        "default: this process up to 1000 draws, else one per core)",
     )
-    where.add_argument(
+    rob.add_argument(
         "--scheduler",
         default=None,
         help='Dask scheduler: tcp://host:8786, or "local" for a LocalCluster on 127.0.0.1 '

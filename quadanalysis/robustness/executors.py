@@ -303,7 +303,13 @@ def make_executor(
         reason = check_scheduler(scheduler)
         if reason is not None:
             raise ExecutorError(f"{scheduler_flag}={scheduler!r} is invalid: {reason}")
-        return Dask(scheduler, workers, flag=scheduler_flag)
+        if scheduler != "local" and workers is not None and workers_flag.startswith("--"):
+            raise ExecutorError(
+                f"{workers_flag}={workers} does not apply to {scheduler_flag}={scheduler}: an "
+                "existing scheduler has the workers it has (give --workers with --scheduler "
+                "local, or neither)"
+            )
+        return Dask(scheduler, None if scheduler != "local" else workers, flag=scheduler_flag)
     if workers is None:
         cores = available_cores()
         workers = 1 if samples <= AUTO_IN_PROCESS_SAMPLES or cores == 1 else cores
