@@ -88,19 +88,16 @@ def cli(*args: str) -> list[str]:
 
 
 def test_a_different_config_on_a_checkpoint_exits_2(tmp_path: Path) -> None:
+    run_campaign(SMALL, 3, chunk_size=3, checkpoint=str(tmp_path / "ck"))
     config = tmp_path / "a.toml"
-    config.write_text(TEXT)
-    base = ["robustness", "--samples", "3", "--chunk-size", "3", "--workers", "1"]
-    ck = ["--checkpoint", str(tmp_path / "ck")]
-    first = subprocess.run(cli(*base, "--config", str(config), *ck, "--json"),
-                           capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert first.returncode == 0, first.stderr
     config.write_text(TEXT + "seed = 9\n")
-    second = subprocess.run(cli(*base, "--config", str(config), *ck, "--json"),
+    args = ["robustness", "--samples", "3", "--config", str(config), "--json"]
+    second = subprocess.run(cli(*args, "--checkpoint", str(tmp_path / "ck")),
                             capture_output=True, text=True, timeout=300)  # fmt: skip
     assert second.returncode == 2 and second.stdout == ""
     assert second.stderr.count("\n") == 1
     assert "holds another campaign (settings hash" in second.stderr
+    assert "Traceback" not in second.stderr
 
 
 def test_sigkill_mid_campaign_then_resume_gives_the_identical_result(tmp_path: Path) -> None:
@@ -135,14 +132,11 @@ def test_sigkill_mid_campaign_then_resume_gives_the_identical_result(tmp_path: P
     resumed = subprocess.run(cli(*args, "--checkpoint", str(ck)), capture_output=True,
                              text=True, timeout=600)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr
-    whole = subprocess.run(cli(*args), capture_output=True, text=True, timeout=600)
-    assert whole.returncode == 0, whole.stderr
-    a, b = json.loads(resumed.stdout), json.loads(whole.stdout)
+    # the uninterrupted campaign, here in this process (the result is the same on any executor)
+    a, b = json.loads(resumed.stdout), run_campaign(SMALL, samples, chunk_size=size)
     assert a["timings"]["executor"]["resumed_draws"] >= kept * size
     assert stripped(a) == stripped(b)
-    assert json.loads((ck / "campaign.json").read_text()) == {
-        k: v for k, v in b.items() if k != "timings"
-    }
+    assert dumps_strict(json.loads((ck / "campaign.json").read_text())) == stripped(b)
 
 
 def test_the_report_reads_a_finished_campaign_from_its_checkpoint(tmp_path: Path) -> None:
