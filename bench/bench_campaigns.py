@@ -113,7 +113,7 @@ def run(quick: bool = False, draws: int | None = None, chunk_size: int | None = 
     draws = draws or (2000 if quick else 100_000)
     rows: list[Row] = []
     details: dict[str, Any] = {"draws": draws, "controllers": list(CONTROLLERS)}
-    section = "6 campaigns"
+    section = "7 campaigns"
 
     serial, t1 = _campaign(draws, chunk_size, workers=1)
     runs = {"1 process": (serial, t1)}
@@ -228,7 +228,7 @@ def run(quick: bool = False, draws: int | None = None, chunk_size: int | None = 
         )
     details["extrapolated_1e7_s"] = extrapolated
     details["cpu_per_draw_s"] = per_draw
-    return Section("6 campaigns", rows, details)
+    return Section("7 campaigns", rows, details)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,10 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from quadanalysis import compiled
 from quadanalysis import model as _model
+from quadanalysis.compiled import online
 from quadanalysis.controllers.base import AltitudeController
 from quadanalysis.model import HOVER_STATE_NAMES, STATE_NAMES, Z_DOT_INDEX, Z_INDEX, full_rhs
 from quadanalysis.params import QuadParams
+from quadanalysis.references import Reference
 
 __all__ = [
     "Plant",
@@ -220,6 +223,19 @@ class SimulationResult:
     peak_thrust, control_total_variation, time_at_limit : float or ndarray (N,)
         Accumulated at every controller sample (exact, whatever the record step): max U1 (N),
         Σ|ΔU1| (N), time with U1 at a thrust limit (s).
+    solver_failures, solver_inaccurate : int or ndarray (N,)
+        The MPC's rejected solves and its solves accepted but counted as inaccurate (0 for
+        the other laws).
+    metrics : dict or None
+        With ``simulate(metrics=True)``: the response metrics folded in at every plant step
+        as the run went (:data:`quadanalysis.compiled.online.ONLINE_METRIC_KEYS`, the
+        definitions and units of :func:`quadanalysis.metrics.response_metrics`), a float or
+        an (N,) array each.
+    recorded_runs : ndarray of int or None
+        The batch runs whose traces are in ``state``, ``u``, ``u1_commanded`` and
+        ``signals`` (row i holds run ``recorded_runs[i]``); None: every run.
+    engine : str
+        ``"compiled"`` or ``"python"``: the path that ran (both give the same numbers).
     """
 
     t: np.ndarray
@@ -246,9 +262,15 @@ class SimulationResult:
     scenario: str = ""
     solver_failures: Any = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    solver_inaccurate: Any = 0
+    metrics: dict[str, Any] | None = None
+    recorded_runs: np.ndarray | None = None
+    engine: str = "python"
 
     @property
     def batch_size(self) -> int | None:
+        if self.recorded_runs is not None:
+            return int(np.size(self.diverged))
         return None if self.state.ndim == 2 else self.state.shape[0]
 
     @property
@@ -283,21 +305,30 @@ class SimulationResult:
         """Run ``index`` of a batch as a single-run result."""
         if self.batch_size is None:
             raise ValueError("run() applies to batch results only")
+        row = index
+        if self.recorded_runs is not None:
+            found = np.flatnonzero(self.recorded_runs == index)
+            if found.size == 0:
+                raise ValueError(
+                    f"run index={index!r} has no recorded trace: recorded_runs holds "
+                    f"{self.recorded_runs.tolist()[:10]}"
+                )
+            row = int(found[0])
 
         def pick(value: Any) -> Any:
             return value[index] if isinstance(value, np.ndarray) and value.ndim >= 1 else value
 
         return SimulationResult(
             t=self.t,
-            state=self.state[index],
-            u=self.u[index],
-            u1_commanded=self.u1_commanded[index],
+            state=self.state[row],
+            u=self.u[row],
+            u1_commanded=self.u1_commanded[row],
             reference=self.reference,
             state_names=self.state_names,
             z_index=self.z_index,
             diverged=bool(self.diverged[index]),
             divergence_time=float(self.divergence_time[index]),
-            signals={k: v[index] for k, v in self.signals.items()},
+            signals={k: v[row] for k, v in self.signals.items()},
             peak_thrust=float(self.peak_thrust[index]),
             control_total_variation=float(self.control_total_variation[index]),
             time_at_limit=float(self.time_at_limit[index]),
@@ -312,6 +343,11 @@ class SimulationResult:
             scenario=self.scenario,
             solver_failures=int(pick(np.asarray(self.solver_failures))),
             extra=dict(self.extra),
+            solver_inaccurate=int(pick(np.asarray(self.solver_inaccurate))),
+            metrics=None
+            if self.metrics is None
+            else {k: float(np.asarray(v)[index]) for k, v in self.metrics.items()},
+            engine=self.engine,
         )
 
     def columns(self) -> dict[str, np.ndarray]:
@@ -352,9 +388,12 @@ class SimulationResult:
         return path
 
     def summary(self) -> dict[str, Any]:
-        """Flags and accumulated figures (no time series), JSON-ready."""
+        """Flags and accumulated figures (no time series), JSON-ready; with ``metrics``
+        when the run computed them online."""
+        extra = {} if self.metrics is None else {"metrics": self.metrics}
         return _jsonable(
             {
+                **extra,
                 "controller": self.controller,
                 "scenario": self.scenario,
                 "diverged": self.diverged,
@@ -363,6 +402,7 @@ class SimulationResult:
                 "control_total_variation": self.control_total_variation,
                 "time_at_limit": self.time_at_limit,
                 "solver_failures": self.solver_failures,
+                "solver_inaccurate": self.solver_inaccurate,
                 "plant": self.plant,
                 "plant_step": self.plant_step,
                 "controller_step": self.controller_step,
@@ -452,6 +492,10 @@ def simulate(
     divergence_bound: float = 100.0,
     scenario: str = "",
     progress: Callable[[float], None] | None = None,
+    jit: bool | None = None,
+    record_runs: Any = None,
+    metrics: bool = False,
+    settling_band: float = 0.02,
 ) -> SimulationResult:
     """Simulate a closed loop with sample-and-hold control and RK4 on the plant.
 
@@ -484,6 +528,19 @@ def simulate(
     progress : callable(float), optional
         Batch runs only: called with the fraction of the run done (0 to 1) about every 5 % of
         the simulated time, for progress bars on long campaigns. Single runs are too short.
+    jit : bool, optional
+        Use the compiled kernels (:mod:`quadanalysis.compiled`) where they cover the run:
+        None (default) reads the environment variable ``QUADANALYSIS_JIT`` (on unless 0),
+        False forces the pure-Python engine. Without numba the pure-Python engine runs.
+    record_runs : sequence of int, optional
+        Batch runs only: the runs whose traces are kept (default all); ``()`` keeps none, for
+        a batch that reduces to ``metrics`` (memory then linear in N and independent of the
+        duration). The result's ``recorded_runs`` says which.
+    metrics : bool
+        Fold the response metrics in at every plant step as the run goes (result field
+        ``metrics``; see :mod:`quadanalysis.compiled.online`).
+    settling_band : float
+        Settling band of the online metrics, fraction of the step in (0, 1).
 
     Returns
     -------
@@ -519,18 +576,32 @@ def simulate(
         batch_size = x0.shape[0]
     if batch_size is not None and (not isinstance(batch_size, int) or batch_size < 1):
         raise SimulationError(f"batch_size={batch_size!r} is invalid: must be an integer >= 1")
+    record_rows = _record_rows(record_runs, batch_size)
+    if not isinstance(metrics, bool):
+        raise SimulationError(f"metrics={metrics!r} is invalid: must be True or False")
+    if jit is not None and not isinstance(jit, bool):
+        raise SimulationError(f"jit={jit!r} is invalid: must be None, True or False")
 
     n_ctrl = n_steps // ctrl_ratio + 1
-    t_ctrl = np.arange(n_ctrl) * controller.sample_time
-    z_ref, z_ref_dot, z_ref_ddot = (
-        np.broadcast_to(np.asarray(r, dtype=float), t_ctrl.shape).copy() for r in reference(t_ctrl)
-    )
+    t_ctrl, ref_ctrl = _reference_grid(reference, n_ctrl, controller.sample_time)
     if hasattr(controller, "set_preview"):
         controller.set_preview(reference)
     controller.reset(batch_size)
 
-    engine = _run_single if batch_size is None else _run_batch
-    recorded = engine(
+    n_rec = n_steps // rec_ratio + 1
+    if n_rec == n_ctrl and record_step == controller.sample_time:
+        # Same grid: one evaluation serves the held reference and the record (and the
+        # memory a long run touches, which costs as much as the run itself, is halved).
+        t_rec, ref_rec = t_ctrl, ref_ctrl
+    else:
+        t_rec, ref_rec = _reference_grid(reference, n_rec, record_step)
+    z_ref, z_ref_dot, z_ref_ddot = ref_ctrl[:, 0], ref_ctrl[:, 1], ref_ctrl[:, 2]
+    metric_setup = None
+    if metrics:
+        z_rec = np.ascontiguousarray(ref_rec[:, 0])
+        q = online.parameters(z_rec, record_step, plant_params.hover_thrust, limits, settling_band)
+        metric_setup = (z_rec, q)
+    options = dict(
         controller=controller,
         plant=plant,
         x0=x0,
@@ -539,16 +610,62 @@ def simulate(
         plant_step=plant_step,
         ctrl_ratio=ctrl_ratio,
         rec_ratio=rec_ratio,
-        references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()),
+        record_step=record_step,
         limits=limits,
         bound=float(divergence_bound),
         progress=progress,
+        record_rows=record_rows,
+        metric_setup=metric_setup,
     )
-    n_rec = n_steps // rec_ratio + 1
-    t_rec = np.arange(n_rec) * record_step
-    ref_rec = np.column_stack(
-        [np.broadcast_to(np.asarray(r, dtype=float), t_rec.shape) for r in reference(t_rec)]
-    )
+    recorded = None
+    spec = compiled.law_spec(controller, plant)
+    if spec is not None and compiled.enabled(jit):
+        recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
+    elif (
+        spec is None
+        and type(plant) is HoverPlant
+        and ctrl_ratio >= compiled.HELD_MIN_RATIO
+        and compiled.enabled(jit)
+    ):
+        recorded = compiled.run_hover_held(references=ref_ctrl, **options)
+    engine_name = "compiled" if recorded is not None else "python"
+    if (
+        recorded is None
+        and spec is not None
+        and _FLOAT_LOOP
+        and batch_size is None
+        and metric_setup is None
+        and np.ndim(plant.mass) == 0
+    ):
+        recorded = _run_hover_floats(
+            spec=spec,
+            controller=controller,
+            plant=plant,
+            x0=x0,
+            n_steps=n_steps,
+            plant_step=plant_step,
+            ctrl_ratio=ctrl_ratio,
+            rec_ratio=rec_ratio,
+            references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()),
+            limits=limits,
+            bound=float(divergence_bound),
+        )
+    if recorded is None:
+        engine = _run_single if batch_size is None else _run_batch
+        recorded = engine(
+            references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()), **options
+        )
+    metric_rows = recorded.pop("metric_rows", None)
+    online_metrics = None
+    if metric_setup is not None:
+        online_metrics = online.finish(
+            metric_rows,
+            metric_setup[1],
+            recorded["diverged"],
+            n_rec,
+            record_step,
+            batch_size is None,
+        )
     return SimulationResult(
         t=t_rec,
         reference=ref_rec,
@@ -564,13 +681,344 @@ def simulate(
         thrust_limits=limits,
         scenario=scenario,
         solver_failures=getattr(controller, "solver_failures", 0),
+        solver_inaccurate=getattr(controller, "solver_inaccurate", 0),
+        metrics=online_metrics,
+        recorded_runs=record_rows,
+        engine=engine_name,
         **recorded,
     )
+
+
+_REFERENCE_CHUNK = 4096
+#: Single runs the kernels cover take the specialised float loop when nothing is compiled
+#: (tests switch it off to compare it with the generic loop).
+_FLOAT_LOOP = True
+
+
+def _times(n: int, step: float) -> np.ndarray:
+    """k·step for k = 0..n-1, s (the values of ``np.arange(n) * step``, one array)."""
+    t = np.arange(n, dtype=float)
+    t *= step
+    return t
+
+
+_GRID_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_GRID_CACHE_ENTRIES = 8
+_GRID_CACHE_MAX_SAMPLES = 200_001  # 200 s at 1 ms: at most ~50 MB kept
+
+
+def _reference_grid(reference: Any, n: int, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times k·step (k < n, s) and the reference table there, both read-only.
+
+    A :class:`~quadanalysis.references.Reference` is a frozen value, so the pair is kept for
+    the next run on the same grid (repeated runs of a scenario, campaigns): evaluating the
+    reference and touching fresh memory for it cost as much as a compiled 20 s run. Other
+    callables are evaluated every time.
+    """
+    key = (reference, n, float(step)) if isinstance(reference, Reference) else None
+    cached = _GRID_CACHE.get(key) if key is not None else None
+    if cached is not None:
+        return cached
+    t = _times(n, step)
+    table = _reference_table(reference, t)
+    t.setflags(write=False)
+    table.setflags(write=False)
+    if key is not None and n <= _GRID_CACHE_MAX_SAMPLES:
+        if len(_GRID_CACHE) >= _GRID_CACHE_ENTRIES:
+            _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
+        _GRID_CACHE[key] = (t, table)
+    return t, table
+
+
+def _reference_table(reference: Any, t: np.ndarray) -> np.ndarray:
+    """(z_d, ż_d, z̈_d) at the times ``t`` as the columns of a (K, 3) array.
+
+    Evaluated in chunks: the reference's temporaries then stay small enough to be reused
+    from the allocator's free lists, where whole-length ones would be fresh pages each run
+    (on a 20 s run at 1 ms their page faults cost as much as the compiled run itself).
+    """
+    table = np.empty((t.size, 3))
+    for start in range(0, t.size, _REFERENCE_CHUNK):
+        rows = table[start : start + _REFERENCE_CHUNK]
+        for column, values in enumerate(reference(t[start : start + _REFERENCE_CHUNK])):
+            rows[:, column] = values
+    return table
+
+
+def _record_rows(record_runs: Any, batch_size: int | None) -> np.ndarray | None:
+    if record_runs is None:
+        return None
+    if batch_size is None:
+        raise SimulationError(
+            f"record_runs={record_runs!r} is invalid: applies to batches only (give batch_size)"
+        )
+    try:
+        rows = np.asarray(record_runs, dtype=np.int64).reshape(-1)
+    except (TypeError, ValueError):
+        rows = None
+    if (
+        rows is None
+        or np.any(rows < 0)
+        or np.any(rows >= batch_size)
+        or np.unique(rows).size != rows.size
+        or not np.all(np.asarray(record_runs, dtype=float).reshape(-1) == rows)
+    ):
+        raise SimulationError(
+            f"record_runs={record_runs!r} is invalid: must be distinct run indices in "
+            f"0..{batch_size - 1}"
+        )
+    return np.sort(rows)
 
 
 def _check_positive(name: str, value: Any) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise SimulationError(f"{name}={value!r} is invalid: must be a finite number > 0")
+
+
+_LAWS_FLOAT = {
+    # The law of one sample in plain floats, each as its class computes it (same order of
+    # operations, so the same numbers): PID.altitude_thrust, SMC.altitude_thrust on the level
+    # hover plant (cos φ cos θ = 1), OpenLoop.
+    "pid-plain": """
+error = z - z_d
+integral = integral + ki_dt * error
+u1_cmd = hover + kp * error + kd * (z_dot - z_ref_dots[J]) + integral
+signal = integral
+""",
+    "pid": """
+error = z - z_d
+error_rate = z_dot - z_ref_dots[J]
+if filtered:
+    if filtered_rate is None:
+        filtered_rate = error_rate
+    filtered_rate = filtered_rate + dt / (tf + dt) * (error_rate - filtered_rate)
+    error_rate = filtered_rate
+new_integral = integral + ki * dt * error
+u1_cmd = hover + kp * error + kd * error_rate + new_integral
+if aw == 1.0:
+    if (u1_cmd > aw_high and error > 0) or (u1_cmd < aw_low and error < 0):
+        new_integral = integral
+    u1_cmd = hover + kp * error + kd * error_rate + new_integral
+elif aw == 2.0:
+    saturated = min(max(u1_cmd, aw_low), aw_high)
+    new_integral = new_integral + dt * (saturated - u1_cmd) / tt
+integral = signal = new_integral
+""",
+    "smc": """
+error = z - z_d
+error_rate = z_dot - z_ref_dots[J]
+s = error_rate + c * error
+SWITCH
+u1_cmd = (mass_nominal / 1.0) * (kb * s + ka * sw + c * error_rate + g_nominal - z_ref_ddots[J])
+signal = s
+""",
+    "constant": """
+u1_cmd = kp
+""",
+}
+_SWITCH_FLOAT = {
+    0.0: "sw = (s > 0.0) * 1.0 - (s < 0.0) * 1.0",
+    1.0: "sw = min(max(s / phi, -1.0), 1.0)",
+    2.0: "sw = tanh(s / phi)",
+}
+_FLOAT_LOOPS: dict[tuple, Any] = {}
+
+
+def _indent(text: str, spaces: int) -> str:
+    return "".join(" " * spaces + line + "\n" for line in text.strip("\n").splitlines())
+
+
+def _float_loop(law: str, switch: float, limited: bool, every_ctrl: bool, every_rec: bool):
+    """The run loop specialised (as source, compiled once) for a law and the run's layout:
+    branches that are decided before the run are left out of the per-step code."""
+    key = (law, switch, limited, every_ctrl, every_rec)
+    loop = _FLOAT_LOOPS.get(key)
+    if loop is not None:
+        return loop
+    index = "k" if every_ctrl else "j"
+    law_code = (
+        _LAWS_FLOAT[law]
+        .replace("SWITCH", _SWITCH_FLOAT.get(switch, ""))
+        .replace("[J]", f"[{index}]")
+    )
+    diverge = "diverged, divergence_time = True, k * h\nbreak"
+    control = (
+        f"z_d = z_refs[{index}]\n"
+        "if not (abs(z - z_d) <= bound and isfinite(z + z_dot)):\n"
+        + _indent(diverge, 4)
+        + law_code.strip("\n")
+        + "\n"
+    )
+    if limited:
+        control += (
+            "previous = u1\n"
+            "u1 = low if u1_cmd < low else (high if u1_cmd > high else u1_cmd)\n"
+            "if k:\n    variation += abs(u1 - previous)\n"
+            "if u1 - low <= limit_tolerance or high - u1 <= limit_tolerance:\n"
+            "    at_limit += ctrl_dt\n"
+        )
+    else:
+        control += "if k:\n    variation += abs(u1_cmd - u1)\nu1 = u1_cmd\n"
+    control += "if u1 > peak:\n    peak = u1\n"
+    check = f"if not (abs(z - z_refs[{index}]) <= bound and isfinite(z + z_dot)):\n" + _indent(
+        diverge, 4
+    )
+    record = "record_z(z)\nrecord_z_dot(z_dot)\nrecord_cmd(u1_cmd)\nrecord_signal(signal)\n"
+    if limited:  # else the applied U1 is the commanded one
+        record += "record_u1(u1)\n"
+    body = ""
+    if every_ctrl:
+        body += control
+    else:
+        body += "if phase_c == 0:\n" + _indent(control, 4)
+        body += ("else:\n" if every_rec else "elif phase_r == 0:\n") + _indent(check, 4)
+    body += record if every_rec else "if phase_r == 0:\n" + _indent(record, 4)
+    body += (
+        "acceleration = g - u1 / m\n"
+        "z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration\n"
+    )
+    if not every_ctrl:
+        body += "phase_c += 1\nif phase_c == ctrl_ratio:\n    phase_c = 0\n    j += 1\n"
+    if not every_rec:
+        body += "phase_r += 1\nif phase_r == rec_ratio:\n    phase_r = 0\n"
+    final_index = "n_steps" if every_ctrl else "j"
+    final = (
+        f"if not (abs(z - z_refs[{final_index}]) <= bound and isfinite(z + z_dot)):\n"
+        "    diverged, divergence_time = True, n_steps * h\n"
+        + ("else:\n" if every_rec else "elif phase_r == 0:\n")
+        + _indent(record, 4)
+    )
+    source = (
+        "def run(z, z_dot, n_steps, ctrl_ratio, rec_ratio, z_refs, z_ref_dots, z_ref_ddots,\n"
+        "        parameters, bound, low, high, limit_tolerance, ctrl_dt, m, g, h, isfinite,\n"
+        "        tanh):\n"
+        + _indent(
+            "kp, ki, kd, dt, hover, filtered, tf, aw, aw_low, aw_high, tt = parameters\n"
+            "ka, kb, c, phi, mass_nominal, g_nominal = kp, ki, kd, hover, filtered, tf\n"
+            "ki_dt = ki * dt\n"
+            "half_h2 = 0.5 * h * h\n"
+            "integral = 0.0\nfiltered_rate = None\nsignal = 0.0\n"
+            "zs, z_dots, u1s, commanded, signals = [], [], [], [], []\n"
+            "record_z, record_z_dot = zs.append, z_dots.append\n"
+            "record_u1, record_cmd, record_signal = u1s.append, commanded.append, "
+            "signals.append\n"
+            "u1 = u1_cmd = 0.0\npeak = -math.inf\nvariation = 0.0\nat_limit = 0.0\n"
+            "diverged = False\ndivergence_time = math.nan\n"
+            "phase_c = phase_r = j = 0\n"
+            "for k in range(n_steps):\n"
+            + _indent(body, 4)
+            + "else:\n"
+            + _indent(final, 4)
+            + "return (zs, z_dots, u1s, commanded, signals, peak, variation, at_limit,\n"
+            "        diverged, divergence_time, integral, filtered_rate, signal)\n",
+            4,
+        )
+    )
+    namespace: dict[str, Any] = {"math": math}
+    exec(compile(source, f"<float loop {key}>", "exec"), namespace)  # noqa: S102
+    loop = _FLOAT_LOOPS[key] = namespace["run"]
+    return loop
+
+
+def _run_hover_floats(
+    *,
+    spec: tuple[int, np.ndarray, int, str | None],
+    controller,
+    plant,
+    x0,
+    n_steps,
+    plant_step,
+    ctrl_ratio,
+    rec_ratio,
+    references,
+    limits,
+    bound,
+) -> dict[str, Any]:
+    """One run of a law the kernels cover (:func:`quadanalysis.compiled.law_spec`) on the
+    hover plant, in plain Python floats with the law and the plant step written out.
+
+    The pure-Python counterpart of the compiled kernel, used without numba: the same
+    operations as :func:`_run_single` (so the same numbers) at a fraction of its cost, since
+    no method is called, no tuple or dict is built per step, and the loop is specialised
+    (:func:`_float_loop`) to the law and to what is recorded and sampled when.
+    """
+    code, par, _, signal_name = spec
+    values = par.tolist()
+    filtered, aw, switch = values[5], values[7], values[3]
+    if code == 1:
+        law = "pid-plain" if not filtered and aw == 0.0 else "pid"
+    else:
+        law = "smc" if code == 2 else "constant"
+    limited = limits is not None
+    low, high = limits if limited else (-math.inf, math.inf)
+    loop = _float_loop(law, switch if code == 2 else -1.0, limited, ctrl_ratio == 1, rec_ratio == 1)
+    z_refs, z_ref_dots, z_ref_ddots = references
+    (
+        zs,
+        z_dots,
+        u1s,
+        commanded,
+        signals,
+        peak,
+        variation,
+        at_limit,
+        diverged,
+        divergence_time,
+        integral,
+        filtered_rate,
+        signal,
+    ) = loop(
+        *(float(v) for v in x0),
+        n_steps,
+        ctrl_ratio,
+        rec_ratio,
+        z_refs,
+        z_ref_dots,
+        z_ref_ddots,
+        values,
+        bound,
+        low,
+        high,
+        1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0),
+        plant_step * ctrl_ratio,
+        float(plant.mass),
+        float(plant.g),
+        plant_step,
+        math.isfinite,
+        math.tanh,
+    )
+    n_rec = n_steps // rec_ratio + 1
+    kept = len(zs)
+    state = np.full((n_rec, 2), math.nan)
+    state[:kept, 0] = zs
+    state[:kept, 1] = z_dots
+    inputs = np.full((n_rec, 4), math.nan)
+    u1_commanded = np.full(n_rec, math.nan)
+    u1_commanded[:kept] = commanded
+    inputs[:kept, 0] = u1s if limited else u1_commanded[:kept]
+    inputs[:kept, 1:] = 0.0
+    recorded_signals: dict[str, np.ndarray] = {}
+    if signal_name is not None and kept:
+        values = np.full(n_rec, math.nan)
+        values[:kept] = signals
+        recorded_signals[signal_name] = values
+    if code == 1:
+        controller._integral = integral
+        if filtered:
+            controller._filtered_derivative = filtered_rate
+    elif code == 2:
+        controller._s = signal
+    return {
+        "state": state,
+        "u": inputs,
+        "u1_commanded": u1_commanded,
+        "diverged": diverged,
+        "divergence_time": divergence_time,
+        "signals": recorded_signals,
+        "peak_thrust": peak,
+        "control_total_variation": variation,
+        "time_at_limit": at_limit,
+    }
 
 
 def _run_single(
@@ -587,8 +1035,14 @@ def _run_single(
     limits,
     bound,
     progress=None,
+    record_rows=None,
+    metric_setup=None,
+    record_step=None,
 ) -> dict[str, Any]:
     """Float fast path for one run (``progress`` is not reported: a single run is short)."""
+    if metric_setup is not None:
+        z_fine = metric_setup[0].tolist()
+        tracker = online.OnlineMetrics(1, metric_setup[1])
     z_refs, z_ref_dots, z_ref_ddots = references
     isfinite = math.isfinite
     read_signals = controller.signals
@@ -651,6 +1105,11 @@ def _run_single(
             inputs.append(u)
             commanded.append(u1_cmd)
             signal_rows.append(latest_signals)
+            if metric_setup is not None:
+                r = k // rec_ratio
+                tracker.sample(
+                    r, r * record_step, (r - 1) * record_step, measure(x)[0], z_fine[r], u[0]
+                )
         if k == n_steps:
             break
         try:
@@ -667,7 +1126,7 @@ def _run_single(
     signals = {
         key: np.array([float(row.get(key, math.nan)) for row in signal_rows]) for key in keys
     }
-    return {
+    out = {
         "state": np.array(states, dtype=float),
         "u": np.array(inputs, dtype=float),
         "u1_commanded": np.array(commanded, dtype=float),
@@ -678,6 +1137,9 @@ def _run_single(
         "control_total_variation": variation,
         "time_at_limit": at_limit,
     }
+    if metric_setup is not None:
+        out["metric_rows"] = tracker.rows
+    return out
 
 
 def _run_batch(
@@ -694,6 +1156,9 @@ def _run_batch(
     limits,
     bound,
     progress=None,
+    record_rows=None,
+    metric_setup=None,
+    record_step=None,
 ) -> dict[str, Any]:
     """Vectorized path: every component is an array of shape (N,)."""
     z_refs, z_ref_dots, z_ref_ddots = references
@@ -702,9 +1167,15 @@ def _run_batch(
     x = tuple(x0[:, i].copy() for i in range(x0.shape[-1]))
     n_states = len(x)
     n_rec = n_steps // rec_ratio + 1
-    states = np.full((n, n_rec, n_states), np.nan)
-    inputs = np.full((n, n_rec, 4), np.nan)
-    commanded = np.full((n, n_rec), np.nan)
+    keep = np.arange(n) if record_rows is None else record_rows
+    n_keep = keep.size
+    states = np.full((n_keep, n_rec, n_states), np.nan)
+    inputs = np.full((n_keep, n_rec, 4), np.nan)
+    commanded = np.full((n_keep, n_rec), np.nan)
+    tracker = None
+    if metric_setup is not None:
+        z_fine = metric_setup[0].tolist()
+        tracker = online.OnlineMetrics(n, metric_setup[1])
     signal_store: dict[str, np.ndarray] = {}
     low, high = limits if limits is not None else (-np.inf, np.inf)
     limit_tolerance = 1e-9 * max(1.0, abs(high) if np.isfinite(high) else 1.0)
@@ -767,15 +1238,33 @@ def _run_batch(
                     divergence_time[bad] = t
             if k % rec_ratio == 0:
                 r = k // rec_ratio
-                live = ~diverged
-                states[live, r, :] = np.stack(x, axis=-1)[live]
-                inputs[live, r, :] = np.stack(u, axis=-1)[live]
-                commanded[live, r] = u1_cmd[live]
+                if record_rows is None:
+                    live = ~diverged
+                    states[live, r, :] = np.stack(x, axis=-1)[live]
+                    inputs[live, r, :] = np.stack(u, axis=-1)[live]
+                    commanded[live, r] = u1_cmd[live]
+                else:
+                    live = ~diverged[keep]
+                    states[live, r, :] = np.stack([v[keep] for v in x], axis=-1)[live]
+                    inputs[live, r, :] = np.stack(
+                        [np.broadcast_to(v, (n,))[keep] for v in u], axis=-1
+                    )[live]
+                    commanded[live, r] = u1_cmd[keep][live]
                 for key, value in controller.signals().items():
                     store = signal_store.get(key)
                     if store is None:  # not setdefault: that would allocate (N, K) every step
-                        store = signal_store[key] = np.full((n, n_rec), np.nan)
-                    store[live, r] = np.broadcast_to(np.asarray(value, dtype=float), (n,))[live]
+                        store = signal_store[key] = np.full((n_keep, n_rec), np.nan)
+                    value = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+                    store[live, r] = (value if record_rows is None else value[keep])[live]
+                if tracker is not None:
+                    tracker.sample(
+                        r,
+                        r * record_step,
+                        (r - 1) * record_step,
+                        plant.measure(x)[0],
+                        z_fine[r],
+                        u[0],
+                    )
             if k == n_steps:
                 break
             if progress is not None and k % progress_stride == 0:
@@ -783,7 +1272,7 @@ def _run_batch(
             x = plant.step(t, x, u, plant_step)
     if progress is not None:
         progress(1.0)
-    return {
+    out = {
         "state": states,
         "u": inputs,
         "u1_commanded": commanded,
@@ -794,3 +1283,6 @@ def _run_batch(
         "control_total_variation": variation,
         "time_at_limit": at_limit,
     }
+    if tracker is not None:
+        out["metric_rows"] = tracker.rows
+    return out

@@ -59,6 +59,17 @@ __all__ = [
 ]
 
 
+def _setting(unit: str, help: str, allowed: str) -> dict[str, str]:
+    """Field metadata read by the config reference (:mod:`quadanalysis.settings.reference`)."""
+    return {"unit": unit, "help": help, "allowed": allowed}
+
+
+_DIVIDES_SAMPLE_TIMES = (
+    "a finite number > 0 that divides each sample time ([pid], [smc], [lqr], [mpc] dt "
+    "and [robustness] sample_time)"
+)
+
+
 @dataclass(frozen=True, eq=False)  # compared as a mapping, as the older dict was
 class SimulationSettings(Mapping):
     """``[simulation]``: engine settings.
@@ -79,10 +90,32 @@ class SimulationSettings(Mapping):
         small-angle reading (Euler-angle rates = body rates) or the exact ZYX map.
     """
 
-    plant_step: float = 1e-3
-    divergence_bound: float = 100.0
-    saturate: bool = False
-    kinematics: str = "paper"
+    plant_step: float = field(
+        default=1e-3, metadata=_setting("s", "RK4 step of the plant", _DIVIDES_SAMPLE_TIMES)
+    )
+    divergence_bound: float = field(
+        default=100.0,
+        metadata=_setting(
+            "m",
+            "|z - z_d| beyond which a run is diverged (inf: only a non-finite state)",
+            "> 0, inf allowed",
+        ),
+    )
+    saturate: bool = field(
+        default=False,
+        metadata=_setting(
+            "", "clamp 0 <= U1 <= U1_max (the paper's figures run without)", "true or false"
+        ),
+    )
+    kinematics: str = field(
+        default="paper",
+        metadata=_setting(
+            "",
+            "attitude kinematics of the 6-DOF runs: the paper's (Euler-angle rates as body "
+            "rates) or the exact ZYX map",
+            "one of " + ", ".join(f'"{k}"' for k in KINEMATICS),
+        ),
+    )
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._keys():
@@ -123,9 +156,29 @@ class ReportSettings:
         it was computed with this config's settings.
     """
 
-    robustness: bool = True
-    crosscheck: bool | str = "auto"
-    campaign: str | None = None
+    robustness: bool = field(
+        default=True,
+        metadata=_setting(
+            "", "include the robustness study (the slowest part of the build)", "true or false"
+        ),
+    )
+    crosscheck: bool | str = field(
+        default="auto",
+        metadata=_setting(
+            "",
+            'include the cross-check against RotorPy ("auto": when the xval extra is installed)',
+            'true, false or "auto"',
+        ),
+    )
+    campaign: str | None = field(
+        default=None,
+        metadata=_setting(
+            "",
+            "checkpoint directory of a finished quadanalysis robustness campaign to show "
+            "instead of computing report_samples draws (relative to the config file)",
+            "a directory holding campaign.json",
+        ),
+    )
 
 
 def _default_controllers() -> dict[str, Any]:
@@ -368,7 +421,7 @@ def _check_sample_times(
 
 
 def parse_settings(text: str, path: str | None = None) -> Settings:
-    """Validate TOML text into :class:`Settings` (every section, every rule).
+    r"""Validate TOML text into :class:`Settings` (every section, every rule).
 
     Parameters
     ----------
@@ -385,6 +438,16 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     ------
     ConfigError
         One line naming ``[section] key``, the value and what is allowed.
+
+    Examples
+    --------
+    >>> settings = parse_settings('[vehicle]\npreset = "os4-ii"\n[pid]\nKp = 10.0\n')
+    >>> settings.vehicle.m, settings.controllers["pid"].Kp, settings.controllers["pid"].Ki
+    (0.53, 10.0, 1.65)
+    >>> parse_settings("[pid]\nKp = -1.0\n")
+    Traceback (most recent call last):
+    ...
+    quadanalysis.settings.errors.ConfigError: config key [pid] Kp=-1.0 is invalid: must be >= 0
     """
     try:
         data = tomllib.loads(text)
