@@ -433,6 +433,7 @@ def _add_robustness(commands: Any) -> None:
         help=_help(
             "Local worker processes for the Monte-Carlo chunks, or the size of --scheduler "
             "local (1: this process; overrides [robustness] workers)",
+            unit="processes",
             allowed=_POSITIVE_INT.allowed,
             default="Default: this process up to 1000 draws, else one process per core",
         ),
@@ -468,6 +469,7 @@ def _add_robustness(commands: Any) -> None:
         action=_Once,
         help=_help(
             "Draws per chunk (overrides [robustness] chunk_size)",
+            unit="draws",
             allowed=_POSITIVE_INT.allowed,
             default="Default: 250, at least 100, fewer for small campaigns",
         ),

@@ -130,6 +130,22 @@ def _probes(key: ConfigKey) -> tuple[list, list]:
             edge = float(m.group(2))
             (good if m.group(1) == ">=" else bad).append([edge, edge + 0.5])
             bad.append([edge - 0.5, edge + 0.5])
+    elif text == 'an integer >= 1 or "auto"':
+        good += [1, 3, "auto"]
+        bad += [0, 1.5, "x"]
+    elif text == '"local" or tcp://host[:port]':
+        good += ["local", "tcp://127.0.0.1:8786", "tcp://localhost"]
+        bad += ["http://x", "tcp://h:0", 1]
+    elif text == "a directory path":
+        good += ["runs/campaign"]
+        bad += ["", 1]
+    elif text == "a directory holding campaign.json":
+        import tempfile
+
+        finished = Path(tempfile.mkdtemp())
+        (finished / "campaign.json").write_text("{}")
+        good += [str(finished)]
+        bad += ["", 1, str(finished / "nowhere")]
     elif m := re.fullmatch(r"an integer >= (\w+)", text):
         edge = int(defaults[m.group(1)]) if m.group(1) in defaults else int(m.group(1))
         good += [edge]

@@ -147,13 +147,13 @@ def test_scheduler_without_the_extra_exits_2_naming_it(tmp_path) -> None:
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--workers", "0"], "argument --workers: '0' must be an integer >= 1"),
+        (["--workers", "0"], "argument --workers: '0' is invalid: must be an integer >= 1"),
         (
             ["--workers", "2", "--scheduler", "tcp://127.0.0.1:8786"],
             "--workers=2 does not apply to --scheduler=tcp://127.0.0.1:8786",
         ),
         (["--scheduler", "http://x"], "--scheduler='http://x' is invalid: must be \"local\""),
-        (["--chunk-size", "x"], "argument --chunk-size: 'x' is not an integer"),
+        (["--chunk-size", "x"], "argument --chunk-size: 'x' is invalid: must be an integer >= 1"),
     ],
 )
 def test_bad_execution_flags_exit_2_with_one_line(args: list[str], message: str) -> None:

@@ -9,7 +9,7 @@ what :func:`quadanalysis.settings.parse_settings` accepts.
 Examples
 --------
 >>> [key.key for key in config_keys("report")]
-['robustness', 'crosscheck']
+['robustness', 'crosscheck', 'campaign']
 >>> key = config_keys("pid")[0]
 >>> key.key, key.default_text, key.unit, key.allowed
 ('Kp', '8.85', 'N/m', '>= 0')
@@ -37,6 +37,7 @@ _TOML_TYPES: dict[str, str] = {
     "bool": "boolean",
     "str": "string",
     "float | None": "number",
+    "int | None": "integer or string",
     "str | None": "string",
     "bool | None": "boolean",
     "float | str": "number or string",
