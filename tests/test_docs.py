@@ -178,6 +178,12 @@ def _probes(key: ConfigKey) -> tuple[list, list]:
         if m.group(5):
             good.append("paper")
         bad.append("x")
+    elif text.startswith("a size >= 1 MB"):
+        good += ["16 GiB", 2000000000]
+        bad += [1000, "16 parsecs", True]
+    elif text == "a number of plant steps >= 1000":
+        good += [1000000.0, 50000000000.0]
+        bad += [999, "x"]
     else:
         pytest.fail(f"[{key.section}] {key.key}: allowed text {text!r} is not in the vocabulary")
     return good, bad

@@ -187,6 +187,7 @@ def campaign_part(
         out: dict[str, Any] = {"timings": {}}
         whole = with_robustness(runner.settings, settings)
         if settings.stability_check:
+            _require_pid_bounds(runner)
             data = campaign_task(whole, "stability_bounds", CONTROLLER_NAMES)
             out["timings"].update(data.pop("timings"))
             out["bounds"] = data["bounds"]
@@ -298,6 +299,8 @@ def _campaign(
     """The campaign on ``execution``'s executor and store (see :func:`run_campaign`)."""
     if not (isinstance(samples, int) and not isinstance(samples, bool) and samples >= 1):
         raise ValueError(f"samples={samples!r} is invalid: must be an integer >= 1")
+    if sweeps and settings.stability_check and "pid" in controllers:
+        _require_pid_bounds(config)  # before the work, not after it
     began = time.perf_counter()
     execution = execution or _Execution.in_process()
     whole = with_robustness(config.settings, settings)
@@ -517,6 +520,15 @@ def format_campaign_notes(campaign: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _require_pid_bounds(runner: Runner) -> None:
+    """The sweeps need a stable PID loop (the same line as the command line's check)."""
+    from quadanalysis.settings import pid_bounds_problem
+
+    problem = pid_bounds_problem(runner.settings)
+    if problem is not None:
+        raise ValueError(problem)
+
+
 def _theory(runner: Runner) -> dict[str, Any]:
     """Closed-form limits to read the sweeps against (no saturation unless stated)."""
     vehicle = runner.settings.vehicle
@@ -528,8 +540,11 @@ def _theory(runner: Runner) -> dict[str, Any]:
         "thrust_capacity_mass_ratio": vehicle.U1_max / (m * g),
         "smc_disturbance_force": smc.Ka * m,
         "smc_mass_ratio": (smc.Ka + g) / g,
-        "pid_mass_bound": pid.Kd * pid.Kp / pid.Ki,
-        "pid_motor_lag_bound": (pid.Kp * pid.Kd - pid.Ki * m) / pid.Kp**2,
+        # Ki = 0 (a PD law) has no mass bound; Kp = 0 no lag bound of this form
+        "pid_mass_bound": pid.Kd * pid.Kp / pid.Ki if pid.Ki > 0 else math.inf,
+        "pid_motor_lag_bound": (
+            (pid.Kp * pid.Kd - pid.Ki * m) / pid.Kp**2 if pid.Kp > 0 else math.nan
+        ),
         "notes": {
             "thrust_capacity_force": "N: largest constant force any controller can hold "
             "against with 0 <= U1 <= U1_max (U1_max - m g)",

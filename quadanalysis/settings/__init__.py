@@ -35,12 +35,15 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
+import re
 import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from quadanalysis.budget import Limits, limits_from, mpc_design_part
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY, build_controller
 from quadanalysis.model import KINEMATICS
 from quadanalysis.params import PRESETS, QuadParams
@@ -49,6 +52,10 @@ from quadanalysis.settings.robustness import RobustnessSettings, robustness_sett
 
 __all__ = [
     "ConfigError",
+    "check_study",
+    "pid_bounds_problem",
+    "Limits",
+    "MAX_CONFIG_BYTES",
     "ReportSettings",
     "RobustnessSettings",
     "Settings",
@@ -199,6 +206,9 @@ class Settings:
         Controller name → its settings dataclass (registry order).
     report : ReportSettings
     robustness : RobustnessSettings
+    limits : Limits
+        The resource budget (``[limits]``, overridden by the environment;
+        :mod:`quadanalysis.budget`).
     source : str
         The TOML text ("" for the defaults), for provenance.
     path : str or None
@@ -210,6 +220,7 @@ class Settings:
     controllers: dict[str, Any] = field(default_factory=_default_controllers)
     report: ReportSettings = field(default_factory=ReportSettings)
     robustness: RobustnessSettings = field(default_factory=RobustnessSettings)
+    limits: Limits = field(default_factory=Limits)
     source: str = ""
     path: str | None = None
     #: The keys each section set explicitly, as read (for provenance and error blame).
@@ -279,6 +290,11 @@ def _vehicle(data: dict[str, Any]) -> tuple[QuadParams, str]:
     return vehicle, preset
 
 
+#: Smallest plant step, s: below it a sample time's ratio to it loses its meaning in double
+#: precision (and any run would exceed the resource budget by far anyway).
+MIN_PLANT_STEP = 1e-12
+
+
 def _simulation(data: dict[str, Any]) -> SimulationSettings:
     values: dict[str, Any] = {}
     for key, value in data.items():
@@ -299,6 +315,11 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
             ok = isinstance(value, int | float) and not isinstance(value, bool) and value > 0
             # inf is a valid divergence bound (never diverge on the error), not a valid step
             ok = ok and (math.isfinite(value) or key == "divergence_bound")
+        if ok and key == "plant_step" and value < MIN_PLANT_STEP:
+            raise ConfigError(
+                f"config key [simulation] plant_step={value!r} is invalid: must be at least "
+                f"{MIN_PLANT_STEP:g} s (sample times are whole multiples of it)"
+            )
         if not ok:
             kind = "a number > 0" if key == "divergence_bound" else "a finite number > 0"
             kind = "true or false" if expected is bool else kind
@@ -363,6 +384,28 @@ _POSITIVE_BY_THEORY: dict[tuple[str, str], str] = {
 }
 
 
+#: Largest magnitude of a controller's number (gains, weights, times, bounds) and of its sample
+#: time, s. Far beyond any sensible design, and small enough that the analyses (margins,
+#: Riccati, Hessian, Lyapunov) stay finite: at 1e308 they meet inf and NaN.
+MAX_CONTROLLER_VALUE = 1e6
+MAX_SAMPLE_TIME = 10.0
+
+
+def _check_magnitudes(name: str, data: dict[str, Any]) -> None:
+    for key, value in data.items():
+        if key in ("Np", "Nc") or not isinstance(value, int | float) or isinstance(value, bool):
+            continue  # horizons: the resource budget decides; other types: the constructor
+        if isinstance(value, float) and math.isnan(value):
+            continue  # the constructor names it ("must be a finite number")
+        bound = MAX_SAMPLE_TIME if key == "dt" else MAX_CONTROLLER_VALUE
+        if not abs(value) <= bound:  # ints of any size compare exactly
+            unit = " s" if key == "dt" else ""
+            raise ConfigError(
+                f"config key [{name}] {key}={value!r} is invalid: must be at most {bound:g}{unit} "
+                "in magnitude (beyond it the stability analyses overflow)"
+            )
+
+
 def _controller(name: str, data: dict[str, Any], vehicle: QuadParams) -> tuple[Any, float, bool]:
     """The settings dataclass of ``[name]``, its controller's sample time (s) and whether that
     sample time is derived rather than given."""
@@ -371,6 +414,7 @@ def _controller(name: str, data: dict[str, Any], vehicle: QuadParams) -> tuple[A
     for key in data:
         if key not in allowed:
             raise _unknown(f"[{name}] ", key, allowed)
+    _check_magnitudes(name, data)
     for (controller, key), reason in _POSITIVE_BY_THEORY.items():
         value = data.get(key)
         if controller == name and isinstance(value, int | float) and not value > 0:
@@ -420,6 +464,126 @@ def _check_sample_times(
         )
 
 
+#: Largest config file read, bytes (a config is a few hundred bytes; beyond this it is not one).
+MAX_CONFIG_BYTES = 1_000_000
+
+#: Largest SOURCE_DATE_EPOCH: the end of year 9999 (what dates can be written for).
+_MAX_EPOCH = 253402300799
+
+_BOM = "\ufeff"
+
+
+def _check_environment() -> None:
+    """Environment variables any command reads, checked with the config (same exit, same
+    line): ``SOURCE_DATE_EPOCH`` (the build date of the report and the PDF)."""
+    text = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if text and not (text.isdigit() and int(text) <= _MAX_EPOCH):
+        raise ConfigError(
+            f"environment variable SOURCE_DATE_EPOCH={os.environ['SOURCE_DATE_EPOCH']!r} is "
+            f"invalid: must be an integer number of seconds since 1970-01-01 (0 to "
+            f"{_MAX_EPOCH}), or unset"
+        )
+
+
+def _loads(text: str) -> dict[str, Any]:
+    if text.startswith(_BOM):
+        raise ConfigError(
+            "config starts with a UTF-8 byte-order mark (BOM), which TOML does not allow: "
+            "save the file as UTF-8 without BOM"
+        )
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"config is not valid TOML: {error}") from None
+    except RecursionError:
+        raise ConfigError(f"config {_deepest_value(text)} is nested too deeply") from None
+
+
+def _deepest_value(text: str) -> str:
+    """``key [section] name`` of the line whose value opens the most brackets (for the
+    message of a config too deeply nested to parse)."""
+    section, best, depth = "", "", -1
+    for line in text.splitlines():
+        stripped = line.strip()
+        header = re.fullmatch(r"\[\s*([A-Za-z0-9_.-]+)\s*\]", stripped)
+        if header:
+            section = header.group(1)
+            continue
+        key, sep, value = stripped.partition("=")
+        if not sep:
+            continue
+        opened = len(value) - len(value.lstrip(" [{\t"))
+        if opened > depth:
+            best, depth = f"[{section}] {key.strip()}" if section else key.strip(), opened
+    return f"key {best}" if best else "value"
+
+
+def _check_mpc_size(data: dict[str, Any], limits: Limits) -> None:
+    """Refuse MPC horizons whose matrices exceed the budget before they are allocated."""
+    from quadanalysis.budget import Estimate, shortfall
+    from quadanalysis.table1 import table1_defaults
+
+    section = data.get("mpc", {})
+    defaults = table1_defaults("mpc")
+    horizons = {}
+    for key in ("Np", "Nc"):
+        value = section.get(key, defaults[key])
+        if not isinstance(value, int) or isinstance(value, bool):
+            return  # the constructor's own check names it
+        horizons[key] = min(value, 2**63)
+    big = max(horizons["Np"], horizons["Nc"])
+    part = mpc_design_part(big, horizons["Nc"], [])
+    found = shortfall(Estimate("config", [part]), limits)
+    if found is None:
+        return
+    given = [f"{key}={section[key]!r}" for key in ("Np", "Nc") if key in section]
+    raise ConfigError(f"config key [mpc] {', '.join(given)} is invalid: the MPC's prediction "
+                      f"matrices {found[1]}")  # fmt: skip
+
+
+def pid_bounds_problem(settings: Settings) -> str | None:
+    """Why the PID stability-bound sweeps of ``[robustness] stability_check`` cannot run with
+    ``settings`` (one line naming the keys), or None.
+
+    The sweeps look for the mass and the motor lag at which the PID loop
+    m s³ + Kd s² + Kp s + Ki turns unstable; those bounds exist only if the nominal loop is
+    stable with integral action (Routh: Kp, Ki, Kd > 0 and Kp Kd > Ki m). Other gains are
+    fine for a simulation (it diverges, exit status 1) and for the stability evidence (which
+    says unstable), so only the studies that run the sweeps check this: the ``robustness``
+    command and the report's robustness section (:func:`check_study`).
+    """
+    if not settings.robustness.stability_check or "pid" not in settings.controllers:
+        return None
+    pid = settings.controllers["pid"]
+    kp, ki, kd, m = float(pid.Kp), float(pid.Ki), float(pid.Kd), settings.vehicle.m
+    if kp > 0 and ki > 0 and kd > 0 and kp * kd > ki * m:
+        return None
+    given = settings.given
+    named = [f"{k}={given['pid'][k]!r}" for k in ("Kp", "Ki", "Kd") if k in given.get("pid", {})]
+    if named:
+        what = f"config key [pid] {', '.join(named)} is invalid"
+    else:
+        what = f"config key [vehicle] m={given.get('vehicle', {}).get('m', m)!r} is invalid"
+    return (
+        f"{what} for [robustness] stability_check: the PID loop m s^3 + Kd s^2 + Kp s + Ki with "
+        f"Kp={kp:g}, Ki={ki:g}, Kd={kd:g}, m={m:g} is not stable with integral action (needs "
+        f"Kp, Ki, Kd > 0 and Kp*Kd > Ki*m: {kp * kd:.4g} vs {ki * m:.4g}), so it has no "
+        "stability bounds to find; set [robustness] stability_check = false to study these gains"
+    )
+
+
+def check_study(settings: Settings, command: str) -> None:
+    """Refuse, before any work, settings that ``command`` cannot study (ConfigError).
+
+    ``robustness``, and ``report`` with ``[report] robustness``, need
+    :func:`pid_bounds_problem` to be None.
+    """
+    if command == "robustness" or (command == "report" and settings.report.robustness):
+        problem = pid_bounds_problem(settings)
+        if problem is not None:
+            raise ConfigError(problem)
+
+
 def parse_settings(text: str, path: str | None = None) -> Settings:
     r"""Validate TOML text into :class:`Settings` (every section, every rule).
 
@@ -437,7 +601,9 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     Raises
     ------
     ConfigError
-        One line naming ``[section] key``, the value and what is allowed.
+        One line naming ``[section] key`` (or the environment variable), the value and what
+        is allowed. The resource budget (``[limits]``, :mod:`quadanalysis.budget`) is read
+        first, and sizes it refuses are refused before anything is allocated.
 
     Examples
     --------
@@ -449,11 +615,11 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
     ...
     quadanalysis.settings.errors.ConfigError: config key [pid] Kp=-1.0 is invalid: must be >= 0
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"config is not valid TOML: {error}") from None
-    allowed_sections = ("vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report")
+    _check_environment()
+    data = _loads(text)
+    allowed_sections = (
+        "vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report", "limits",
+    )  # fmt: skip
     for key, value in data.items():
         if key not in allowed_sections:
             raise _unknown("", key, allowed_sections)
@@ -461,8 +627,10 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
             raise ConfigError(f"config key {key} must be a table ([{key}]), got {value!r}")
     given = {name: dict(section) for name, section in data.items()}
 
+    limits = limits_from(data.get("limits", {}))
     vehicle, preset = _vehicle(data.get("vehicle", {}))
     simulation = _simulation(data.get("simulation", {}))
+    _check_mpc_size(data, limits)
     controllers: dict[str, Any] = {}
     sample_times: dict[str, tuple[float, bool]] = {}
     for name in CONTROLLER_NAMES:
@@ -479,6 +647,7 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
         controllers=controllers,
         report=report,
         robustness=robustness,
+        limits=limits,
         source=text,
         path=path,
         given=given,
@@ -486,14 +655,26 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
 
 
 def load_settings(path: str | Path | None) -> Settings:
-    """Read and validate a TOML config file; ``None`` gives the defaults (the paper's set-up)."""
+    """Read and validate a TOML config file; ``None`` gives the defaults (the paper's set-up).
+
+    The file must be UTF-8 without a byte-order mark and at most :data:`MAX_CONFIG_BYTES`.
+    """
     if path is None:
         return parse_settings("")
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as stream:
+            raw = stream.read(MAX_CONFIG_BYTES + 1)
     except OSError as error:
         raise ConfigError(f"config file {str(path)!r} cannot be read: {error.strerror}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"config file {str(path)!r} is larger than {MAX_CONFIG_BYTES} bytes: not a config"
+        )
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ConfigError(f"config file {str(path)!r} is not UTF-8 text") from None
+    # universal newlines, as read_text gave before
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
     return parse_settings(text, str(path))

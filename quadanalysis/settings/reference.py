@@ -111,10 +111,10 @@ def _toml(value: Any) -> str:
 
 def config_sections() -> tuple[str, ...]:
     """The sections of a config file, in the loader's order: ``vehicle``, ``simulation``, one
-    per registered controller, ``robustness``, ``report``."""
+    per registered controller, ``robustness``, ``report``, ``limits``."""
     from quadanalysis.controllers.registry import CONTROLLER_NAMES
 
-    return ("vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report")
+    return ("vehicle", "simulation", *CONTROLLER_NAMES, "robustness", "report", "limits")
 
 
 def section_description(section: str) -> str:
@@ -128,6 +128,7 @@ def section_description(section: str) -> str:
         "simulation": "the simulation engine",
         "robustness": "robustness studies: Monte-Carlo draws, sweeps, coupled 6-DOF runs",
         "report": "what the report includes",
+        "limits": "the resource budget every command checks before it allocates",
     }[section]
 
 
@@ -227,9 +228,42 @@ def config_keys(section: str | None = None) -> tuple[ConfigKey, ...]:
             out += _dataclass_keys(name, RobustnessSettings)
         elif name == "report":
             out += _dataclass_keys(name, ReportSettings)
+        elif name == "limits":
+            out += _limits_keys()
         else:
             out += _dataclass_keys(name, REGISTRY[name].settings_class)
     return tuple(out)
+
+
+def _limits_keys() -> list[ConfigKey]:
+    """``[limits]`` (:mod:`quadanalysis.budget`: the environment variables override it)."""
+    from quadanalysis.budget import (
+        DEFAULT_MEMORY_BUDGET,
+        DEFAULT_WORK_BUDGET,
+        MEMORY_VARIABLE,
+        WORK_VARIABLE,
+    )
+
+    return [
+        ConfigKey(
+            "limits",
+            "memory",
+            "number or string",
+            DEFAULT_MEMORY_BUDGET,
+            "B",
+            'a size >= 1 MB (bytes, or a string such as "16 GiB")',
+            f"memory a command may plan to use; {MEMORY_VARIABLE} overrides it",
+        ),
+        ConfigKey(
+            "limits",
+            "work",
+            "number",
+            DEFAULT_WORK_BUDGET,
+            "plant steps",
+            "a number of plant steps >= 1000",
+            f"plant steps (summed over runs) a command may plan; {WORK_VARIABLE} overrides it",
+        ),
+    ]
 
 
 def config_reference_text() -> str:
