@@ -73,6 +73,16 @@ _POSITIVE_NUMBER = _Check(
 _FINITE_NUMBER = _Check("a finite number", lambda text: _finite(text, positive=False), "number")
 
 
+def _positive_integer(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise ValueError(text)
+    return value
+
+
+_POSITIVE_INT = _Check("an integer >= 1", _positive_integer, "positive integer")
+
+
 def _setting_check(section: str, key: str) -> _Check:
     """The check of a flag that sets config key ``[section] key``: the value is read as TOML and
     validated by the config's own rules, and ``allowed`` is that key's metadata."""
@@ -416,6 +426,56 @@ def _add_robustness(commands: Any) -> None:
             default="Default: off",
         ),
     )
+    rob.add_argument(
+        "--workers",
+        metavar="N",
+        type=_POSITIVE_INT,
+        default=None,
+        action=_Once,
+        help=_help(
+            "Local worker processes for the Monte-Carlo chunks, or the size of --scheduler "
+            "local (1: this process; overrides [robustness] workers)",
+            unit="processes",
+            allowed=_POSITIVE_INT.allowed,
+            default="Default: this process up to 1000 draws, else one process per core",
+        ),
+    )
+    rob.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        action=_Once,
+        help=_help(
+            'A Dask distributed scheduler for the chunks, or "local" for a LocalCluster on '
+            "127.0.0.1 (needs the optional extra distributed; overrides [robustness] scheduler)",
+            allowed='"local" or tcp://host[:port]',
+            default="Default: none",
+        ),
+    )
+    rob.add_argument(
+        "--checkpoint",
+        metavar="DIR",
+        default=None,
+        action=_Once,
+        help=_help(
+            "Keep every finished chunk in DIR; the same command resumes a killed campaign "
+            "(overrides [robustness] checkpoint)",
+            default="Default: none",
+        ),
+    )
+    rob.add_argument(
+        "--chunk-size",
+        metavar="K",
+        type=_POSITIVE_INT,
+        default=None,
+        action=_Once,
+        help=_help(
+            "Draws per chunk (overrides [robustness] chunk_size)",
+            unit="draws",
+            allowed=_POSITIVE_INT.allowed,
+            default="Default: 250, at least 100, fewer for small campaigns",
+        ),
+    )
 
 
 #: What ``quadanalysis list`` lists.
@@ -659,12 +719,34 @@ def _command_robustness(args: argparse.Namespace) -> int:
     _check_budget("robustness", config, samples=args.samples)
     from quadanalysis import robustness
     from quadanalysis.cli_format import format_campaign_table
+    from quadanalysis.robustness.summary import format_campaign_notes
     from quadanalysis.simulate import dumps_strict
 
     campaign = robustness.run_campaign(
-        config, samples=args.samples, progress=_progress(args.quiet or args.json)
+        config,
+        samples=args.samples,
+        progress=_progress(args.quiet or args.json),
+        workers=args.workers,
+        scheduler=args.scheduler,
+        checkpoint=args.checkpoint,
+        chunk_size=args.chunk_size,
     )
-    print(dumps_strict(campaign) if args.json else format_campaign_table(campaign))
+    if args.json:
+        print(dumps_strict(campaign))
+    else:
+        print(format_campaign_table(campaign))
+        print(format_campaign_notes(campaign))
+    if campaign["failures"]:
+        where = "; ".join(
+            f"part {f['part']}" if "part" in f else f"draws {f['draws'][0]}-{f['draws'][1]}"
+            for f in campaign["failures"]
+        )
+        print(
+            f"quadanalysis: {len(campaign['failures'])} task(s) of the campaign failed ({where}); "
+            f"statistics over {campaign['completed_samples']} of {campaign['samples']} draws",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -70,7 +70,15 @@ def test_estimates_scale_with_duration_plant_step_and_samples():
     assert finer.memory == pytest.approx(10 * base.memory, rel=1e-3)
     few = estimate_command("robustness", DEFAULTS, samples=100)
     many = estimate_command("robustness", DEFAULTS, samples=10_000)
-    assert many.memory > 50 * few.memory / 2 and many.work > 20 * few.work
+    assert many.work > 20 * few.work
+    # the draws run in chunks of at most 2000: one chunk's traces, then per-draw metrics only
+    runs = {p.label: p for p in many.parts}["the Monte-Carlo runs"]
+    assert runs.memory == pytest.approx(
+        20 * {p.label: p for p in few.parts}["the Monte-Carlo runs"].memory, rel=1e-9
+    )
+    huge = estimate_command("robustness", DEFAULTS, samples=10_000_000)
+    assert {p.label: p for p in huge.parts}["the Monte-Carlo runs"].memory == runs.memory
+    assert {p.label: p for p in huge.parts}["the per-draw metrics"].memory < 3e9
 
 
 def test_a_single_run_estimate_is_near_its_real_peak(monkeypatch):
