@@ -1,29 +1,37 @@
 """The paper's claims (sections 4-5) as data, judged against our numbers.
 
-``paper_results/claims.toml`` lists every statement of the paper's sections 4 and 5 with the
-quantitative criteria we judge it by. This module loads and validates that file
-(:func:`load_claims`), evaluates the criteria against a results dict built by the report
-(:func:`evaluate_claims`) and computes the few per-run metrics the criteria need beyond
-:mod:`quadanalysis.metrics` (:func:`extra_metrics`).
+``paper_results/claims.toml`` lists every statement of the paper's sections 4 and 5, split into
+the *parts* a compound sentence makes, each with the quantitative criteria we judge it by and
+the reason for every threshold. This module loads and validates that file
+(:func:`load_claims`), evaluates the criteria against a study's results (:func:`evaluate_claims`;
+the verdict scale is :mod:`quadanalysis.verdicts`), fills the file's text templates with the
+numbers of the run (:func:`render_text`) and computes the few per-run metrics the criteria need
+beyond :mod:`quadanalysis.metrics` (:func:`extra_metrics`).
 
 The criterion language
 ----------------------
 A criterion is one comparison, written in a tiny language that is tokenized and parsed here by
 hand; nothing is ever passed to ``eval``. Grammar (EBNF)::
 
-    criterion  = operand comparator operand { comparator operand } [ tolerance ] ;
+    criterion  = expr comparator expr { comparator expr } [ tolerance ] ;
     comparator = "<" | "<=" | ">" | ">=" | "==" | "!=" | "~=" ;
     tolerance  = "within" number [ "%" ] ;
-    operand    = number | "true" | "false" | path | function "(" operand { "," operand } ")" ;
+    expr       = term { ( "+" | "-" ) term } ;
+    term       = factor { ( "*" | "/" ) factor } ;
+    factor     = operand | "(" expr ")" ;
+    operand    = number | "true" | "false" | path | function "(" expr { "," expr } ")" ;
     function   = "abs" | "min" | "max" ;
-    path       = word { "." ( word | integer | "*" ) } ;
+    path       = word { "." ( word | integer | "*" [ "[" word "]" ] ) } ;
     word       = letter { letter | digit | "_" | "-" } ;
 
 * A path is a dotted key path into the results dict; an integer segment indexes a list
   (negative counts from the end); ``*`` maps over every element of a list (or value of a
   dict) and may only appear inside ``min``/``max``, which flatten lists (a path whose value
-  is a list of numbers may also be given to ``min``/``max`` directly). Words may contain
-  ``-`` (``open-loop``) but never start with ``_`` (no dunder can be named).
+  is a list of numbers may also be given to ``min``/``max`` directly). ``*[key]`` keeps only
+  the elements whose ``key`` is true (``over_alpha.*[stable]``: the stable designs only).
+  Words may contain ``-`` (``open-loop``) but never start with ``_`` (no dunder can be named).
+* Arithmetic needs spaces around its operators (``a - 1``; ``a-1`` is one word). It applies to
+  numbers only; a division by zero makes the criterion "not evaluated".
 * Chains compare pairwise, ``0 < a < 5`` meaning ``0 < a and a < 5``.
 * ``a ~= b within 5%`` holds when ``|a - b| <= 0.05 |b|`` (relative to the right-hand side,
   the paper's value); ``a ~= b within 0.1`` when ``|a - b| <= 0.1``. ``~=`` needs ``within``,
@@ -33,9 +41,14 @@ hand; nothing is ever passed to ``eval``. Grammar (EBNF)::
 * A criterion must read at least one path.
 
 Evaluation never raises on the results: a missing key, a NaN, a non-number or a type error
-makes the criterion "not evaluated" with a reason that names the path. A claim's verdict is
-"reproduced" when every evaluated criterion passes, "not reproduced" when none passes,
-"partly" otherwise, and "not evaluated" when no criterion could be evaluated.
+makes the criterion "not evaluated" with a reason that names the path.
+
+Text templates
+--------------
+The ``says``, ``how``, ``threshold``, ``untestable``, ``measured`` and ``explanation`` texts of
+the claims file are jinja2 templates (sandboxed, strict) filled from the results of the run, so
+that no number or setting is typed into them: ``{{ st.mpc.dt|num }} s`` prints the MPC sample
+time of this run. :func:`template_context` lists the names they can use.
 """
 
 from __future__ import annotations
@@ -44,60 +57,68 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from quadanalysis.controllers.registry import REGISTRY
 from quadanalysis.table1 import paper_results_dir
+from quadanalysis.verdicts import (
+    VERDICTS,
+    claim_verdict,
+    part_result,
+    verdict_counts,
+)
 
 __all__ = [
     "VERDICTS",
     "CLAIM_FIELDS",
+    "PART_FIELDS",
     "Criterion",
+    "Part",
     "Claim",
     "parse_criterion",
     "load_claims",
     "evaluate_criterion",
     "evaluate_claims",
+    "render_text",
+    "template_context",
+    "prose_number",
     "verdict_counts",
     "extra_metrics",
     "oscillation_count",
     "corner_error_ratio",
 ]
 
-#: The possible verdicts of a claim, in report order.
-VERDICTS: tuple[str, ...] = ("reproduced", "partly", "not reproduced", "not evaluated")
-#: The fields every ``[[claim]]`` table has (and no others).
-CLAIM_FIELDS: tuple[str, ...] = (
-    "id",
-    "quote",
-    "section",
-    "figures",
-    "criteria",
-    "criterion_text",
-    "explanation",
-)
+#: The fields a ``[[claim]]`` table has (``part`` is its array of ``[[claim.part]]`` tables).
+CLAIM_FIELDS: tuple[str, ...] = ("id", "quote", "section", "figures", "explanation", "part")
+#: The fields a ``[[claim.part]]`` table may have. ``says`` always; then either ``criteria``
+#: and ``how`` (and ``threshold`` when a criterion holds a number), or ``untestable``.
+PART_FIELDS: tuple[str, ...] = ("says", "criteria", "how", "threshold", "untestable", "measured")
 _SECTIONS = ("4", "5")
 _FIGURES = range(1, 10)  # the paper has Figures 1 to 9
 _ID_RE = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*$")
 _FUNCTIONS = {"abs": (1, 1), "min": (1, None), "max": (1, None)}
 _KEYWORDS = {"true", "false", "within"} | set(_FUNCTIONS)
 _COMPARATORS = ("<=", ">=", "==", "!=", "~=", "<", ">")
+_ARITHMETIC = ("+", "-", "*", "/")
 
 # --------------------------------------------------------------------------------------------
 # tokenizer and parser
 # --------------------------------------------------------------------------------------------
 
 _WORD = r"[A-Za-z][A-Za-z0-9_\-]*"
+_SEGMENT = rf"(?:{_WORD}|-?\d+|\*(?:\[{_WORD}\])?)"
 _TOKEN_RE = re.compile(
     rf"""
     (?P<space>\s+)
-  | (?P<path>{_WORD}(?:\.(?:{_WORD}|-?\d+|\*))*)
+  | (?P<path>{_WORD}(?:\.{_SEGMENT})*)
   | (?P<number>-?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)
   | (?P<op><=|>=|==|!=|~=|<|>)
+  | (?P<arith>[+\-*/](?=\s))
   | (?P<punct>[(),%])
     """,
     re.VERBOSE,
@@ -106,7 +127,7 @@ _TOKEN_RE = re.compile(
 
 @dataclass(frozen=True)
 class _Token:
-    kind: str  # "path", "word" (keyword), "number", "op", "punct", "end"
+    kind: str  # "path", "word" (keyword), "number", "op", "arith", "punct", "end"
     text: str
     pos: int
 
@@ -145,7 +166,7 @@ class _Path:
 
     @property
     def wildcard(self) -> bool:
-        return "*" in self.segments
+        return any(isinstance(s, str) and s.startswith("*") for s in self.segments)
 
 
 @dataclass(frozen=True)
@@ -154,7 +175,14 @@ class _Call:
     args: tuple[_Node, ...]
 
 
-_Node = _Literal | _Path | _Call
+@dataclass(frozen=True)
+class _BinOp:
+    op: str
+    left: _Node
+    right: _Node
+
+
+_Node = _Literal | _Path | _Call | _BinOp
 
 
 @dataclass(frozen=True)
@@ -187,6 +215,28 @@ class _Parser:
             raise _ParseError(f"expected {want} at position {token.pos}, got {got}")
         return token
 
+    def expr(self) -> _Node:
+        node = self.term()
+        while self.peek().kind == "arith" and self.peek().text in "+-":
+            op = self.take().text
+            node = _BinOp(op, node, self.term())
+        return node
+
+    def term(self) -> _Node:
+        node = self.factor()
+        while self.peek().kind == "arith" and self.peek().text in "*/":
+            op = self.take().text
+            node = _BinOp(op, node, self.factor())
+        return node
+
+    def factor(self) -> _Node:
+        if self.peek().kind == "punct" and self.peek().text == "(":
+            self.take()
+            node = self.expr()
+            self.expect("punct", ")")
+            return node
+        return self.operand()
+
     def operand(self) -> _Node:
         token = self.take()
         if token.kind == "number":
@@ -195,10 +245,10 @@ class _Parser:
             return _Literal(token.text == "true")
         if token.kind == "word" and token.text in _FUNCTIONS:
             self.expect("punct", "(")
-            args = [self.operand()]
+            args = [self.expr()]
             while self.peek().text == ",":
                 self.take()
-                args.append(self.operand())
+                args.append(self.expr())
             self.expect("punct", ")")
             low, high = _FUNCTIONS[token.text]
             if len(args) < low or (high is not None and len(args) > high):
@@ -219,11 +269,11 @@ class _Parser:
         raise _ParseError(f"expected a number, true/false, a path or a function, got {got}")
 
     def criterion(self) -> _Comparison:
-        operands = [self.operand()]
+        operands = [self.expr()]
         ops: list[str] = []
         while self.peek().kind == "op":
             ops.append(self.take().text)
-            operands.append(self.operand())
+            operands.append(self.expr())
         if not ops:
             raise _ParseError("a criterion must compare two values (no comparator found)")
         tolerance: float | None = None
@@ -246,8 +296,8 @@ class _Parser:
         if tolerance is not None and ops != ["~="]:
             raise _ParseError("'within' applies to a single '~=' comparison only")
         for node in operands:
-            if isinstance(node, _Path) and node.wildcard:
-                raise _ParseError(f"path {node.text!r} with '*' must be inside min() or max()")
+            for path in _bare_wildcards(node):
+                raise _ParseError(f"path {path.text!r} with '*' must be inside min() or max()")
         if not any(_paths(node) for node in operands):
             raise _ParseError("a criterion must read at least one result path")
         return _Comparison(tuple(operands), tuple(ops), tolerance, relative)
@@ -258,6 +308,33 @@ def _paths(node: _Node) -> list[_Path]:
         return [node]
     if isinstance(node, _Call):
         return [p for arg in node.args for p in _paths(arg)]
+    if isinstance(node, _BinOp):
+        return _paths(node.left) + _paths(node.right)
+    return []
+
+
+def _bare_wildcards(node: _Node) -> list[_Path]:
+    """'*' paths outside min()/max() (not allowed: a comparison needs one value)."""
+    if isinstance(node, _Path):
+        return [node] if node.wildcard else []
+    if isinstance(node, _BinOp):
+        return _bare_wildcards(node.left) + _bare_wildcards(node.right)
+    if isinstance(node, _Call) and node.name == "abs":
+        return [p for arg in node.args for p in _bare_wildcards(arg)]
+    if isinstance(node, _Call):
+        # min()/max() take a '*' path as a direct argument only
+        return [p for arg in node.args if not isinstance(arg, _Path) for p in _bare_wildcards(arg)]
+    return []
+
+
+def _literals(node: _Node) -> list[float]:
+    """The numbers written into a criterion (thresholds that need a stated reason)."""
+    if isinstance(node, _Literal):
+        return [] if isinstance(node.value, bool) else [float(node.value)]
+    if isinstance(node, _Call):
+        return [x for arg in node.args for x in _literals(arg)]
+    if isinstance(node, _BinOp):
+        return _literals(node.left) + _literals(node.right)
     return []
 
 
@@ -279,6 +356,14 @@ class Criterion:
     @property
     def paths(self) -> tuple[str, ...]:
         return tuple(p.text for node in self._tree.operands for p in _paths(node))
+
+    @property
+    def numbers(self) -> tuple[float, ...]:
+        """The numbers written into it, and the tolerance of a ``~=`` (thresholds)."""
+        found = [x for node in self._tree.operands for x in _literals(node)]
+        if self._tree.tolerance is not None:
+            found.append(self._tree.tolerance)
+        return tuple(found)
 
 
 def parse_criterion(text: str) -> Criterion:
@@ -313,8 +398,41 @@ def parse_criterion(text: str) -> Criterion:
 
 
 @dataclass(frozen=True)
+class Part:
+    """One statement of a (possibly compound) claim, with how it is judged.
+
+    Attributes
+    ----------
+    says : str
+        What this part of the claim states, in a few words (template).
+    criteria : tuple of Criterion
+        Empty for a part the paper gives nothing to measure by.
+    how : str
+        How it is judged, in plain language (template).
+    threshold : str
+        The reason for every number in its criteria (template); "" when there is none.
+    untestable : str
+        Why it cannot be tested (template), for a part without criteria; "" otherwise.
+    measured : str
+        The evidence as the reader sees it (template); "" to have it generated from the
+        criteria.
+    """
+
+    says: str
+    criteria: tuple[Criterion, ...] = ()
+    how: str = ""
+    threshold: str = ""
+    untestable: str = ""
+    measured: str = ""
+
+    @property
+    def testable(self) -> bool:
+        return bool(self.criteria)
+
+
+@dataclass(frozen=True)
 class Claim:
-    """One statement of the paper with the criteria we judge it by.
+    """One statement of the paper, its parts and the explanation of the outcome.
 
     Attributes
     ----------
@@ -325,20 +443,22 @@ class Claim:
     section : {"4", "5"}
     figures : tuple of int
         Paper figure numbers it refers to.
-    criteria : tuple of Criterion
-    criterion_text : str
-        How we judge it, in plain language, with our thresholds.
+    parts : tuple of Part
     explanation : str
-        Why it might not reproduce (a hypothesis, never a computed value).
+        What our run shows beyond the verdict and why it might not reproduce (template: every
+        number in it comes from the run).
     """
 
     id: str
     quote: str
     section: str
     figures: tuple[int, ...]
-    criteria: tuple[Criterion, ...]
-    criterion_text: str
+    parts: tuple[Part, ...]
     explanation: str
+    criteria: tuple[Criterion, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "criteria", tuple(c for p in self.parts for c in p.criteria))
 
 
 def _one_line(text: str) -> str:
@@ -347,6 +467,63 @@ def _one_line(text: str) -> str:
 
 def _claim_error(source: str, claim_id: str, field: str, message: str) -> ValueError:
     return ValueError(_one_line(f"{source}: claim {claim_id!r}, field {field!r}: {message}"))
+
+
+def _text_field(raw: Mapping[str, Any], key: str, source: str, label: str, where: str) -> str:
+    value = raw.get(key, "")
+    if not isinstance(value, str):
+        raise _claim_error(source, label, where, "must be a string")
+    return value
+
+
+def _validate_part(raw: Any, index: int, source: str, label: str) -> Part:
+    where = f"part[{index}]"
+    if not isinstance(raw, Mapping):
+        raise _claim_error(source, label, where, "must be a table")
+    for key in raw:
+        if key not in PART_FIELDS:
+            raise _claim_error(
+                source, label, f"{where}.{key}",
+                f"unknown field (allowed: {', '.join(PART_FIELDS)})",
+            )  # fmt: skip
+    texts = {key: _text_field(raw, key, source, label, f"{where}.{key}")
+             for key in PART_FIELDS if key != "criteria"}  # fmt: skip
+    if not texts["says"].strip():
+        raise _claim_error(source, label, f"{where}.says", "must be a non-empty string")
+    if "criteria" not in raw:
+        if not texts["untestable"].strip():
+            raise _claim_error(
+                source, label, f"{where}.criteria",
+                "missing (a part without criteria needs 'untestable': why it cannot be tested)",
+            )  # fmt: skip
+        for key in ("how", "threshold", "measured"):
+            if texts[key]:
+                raise _claim_error(source, label, f"{where}.{key}", "a part without criteria "
+                                   "has no " + key)  # fmt: skip
+        return Part(says=texts["says"], untestable=texts["untestable"])
+    if texts["untestable"]:
+        raise _claim_error(source, label, f"{where}.untestable",
+                           "a part with criteria is testable")  # fmt: skip
+    criteria_raw = raw["criteria"]
+    if not isinstance(criteria_raw, list) or not criteria_raw:
+        raise _claim_error(source, label, f"{where}.criteria",
+                           "must be a non-empty list of strings")  # fmt: skip
+    criteria: list[Criterion] = []
+    for k, text in enumerate(criteria_raw):
+        try:
+            criteria.append(parse_criterion(text))
+        except ValueError as err:
+            raise _claim_error(source, label, f"{where}.criteria[{k}]", str(err)) from None
+    if not texts["how"].strip():
+        raise _claim_error(source, label, f"{where}.how",
+                           "must say how the part is judged")  # fmt: skip
+    if any(c.numbers for c in criteria) and not texts["threshold"].strip():
+        raise _claim_error(
+            source, label, f"{where}.threshold",
+            "missing: a criterion holds a number, and every threshold needs its reason",
+        )  # fmt: skip
+    return Part(says=texts["says"], criteria=tuple(criteria), how=texts["how"],
+                threshold=texts["threshold"], measured=texts["measured"])  # fmt: skip
 
 
 def _validate_claim(raw: Any, index: int, source: str) -> Claim:
@@ -366,7 +543,7 @@ def _validate_claim(raw: Any, index: int, source: str) -> Claim:
             raise _claim_error(source, label, key, "missing")
     if not isinstance(claim_id, str) or not _ID_RE.match(claim_id):
         raise _claim_error(source, label, "id", f"must be a kebab-case string, got {claim_id!r}")
-    for key in ("quote", "criterion_text", "explanation"):
+    for key in ("quote", "explanation"):
         value = raw[key]
         if not isinstance(value, str) or not value.strip():
             raise _claim_error(source, label, key, "must be a non-empty string")
@@ -379,22 +556,16 @@ def _validate_claim(raw: Any, index: int, source: str) -> Claim:
         raise _claim_error(
             source, label, "figures", f"must be a list of figure numbers 1-9, got {figures!r}"
         )
-    criteria_raw = raw["criteria"]
-    if not isinstance(criteria_raw, list) or not criteria_raw:
-        raise _claim_error(source, label, "criteria", "must be a non-empty list of strings")
-    criteria: list[Criterion] = []
-    for k, text in enumerate(criteria_raw):
-        try:
-            criteria.append(parse_criterion(text))
-        except ValueError as err:
-            raise _claim_error(source, label, f"criteria[{k}]", str(err)) from None
+    parts_raw = raw["part"]
+    if not isinstance(parts_raw, list) or not parts_raw:
+        raise _claim_error(source, label, "part", "must be one or more [[claim.part]] tables")
+    parts = tuple(_validate_part(p, k, source, label) for k, p in enumerate(parts_raw))
     return Claim(
         id=claim_id,
         quote=raw["quote"],
         section=raw["section"],
         figures=tuple(figures),
-        criteria=tuple(criteria),
-        criterion_text=raw["criterion_text"],
+        parts=parts,
         explanation=raw["explanation"],
     )
 
@@ -417,8 +588,8 @@ def load_claims(path: str | FilePath | None = None) -> list[Claim]:
     ------
     ValueError
         One line naming the claim id and the field: an unknown or missing field, a wrong
-        type, a duplicate id or a criterion that does not parse; also for invalid TOML or
-        unknown top-level keys.
+        type, a duplicate id, a criterion that does not parse, a threshold without its
+        reason; also for invalid TOML or unknown top-level keys.
     """
     file = FilePath(path) if path is not None else paper_results_dir() / "claims.toml"
     source = file.name
@@ -456,6 +627,10 @@ class _NotEvaluated(Exception):
 _MISSING = object()
 
 
+def _keep(value: Any, key: str | None) -> bool:
+    return key is None or (isinstance(value, Mapping) and value.get(key) is True)
+
+
 def _lookup(results: Any, path: _Path) -> Any:
     """The value at ``path`` (a list for a ``*`` path); _NotEvaluated naming a missing key."""
     current: list[Any] = [results]
@@ -464,11 +639,12 @@ def _lookup(results: Any, path: _Path) -> Any:
         walked_text = ".".join(walked) or "<results>"
         nxt: list[Any] = []
         for value in current:
-            if segment == "*":
+            if isinstance(segment, str) and segment.startswith("*"):
+                only = segment[2:-1] if segment != "*" else None
                 if isinstance(value, Mapping):
-                    nxt.extend(value.values())
+                    nxt.extend(v for v in value.values() if _keep(v, only))
                 elif isinstance(value, list | tuple):
-                    nxt.extend(value)
+                    nxt.extend(v for v in value if _keep(v, only))
                 else:
                     raise _NotEvaluated(f"{walked_text} is not a list or table, cannot apply '*'")
                 continue
@@ -497,6 +673,8 @@ def _scalar(value: Any, where: str) -> float | bool:
         return number
     if isinstance(value, np.ndarray) and value.ndim == 0:
         return _scalar(value.item(), where)
+    if value is None:
+        raise _NotEvaluated(f"{where} is not defined in this run (null)")
     raise _NotEvaluated(f"{where} is not a number (got {type(value).__name__})")
 
 
@@ -516,6 +694,20 @@ def _value(node: _Node, results: Any, found: dict[str, Any]) -> float | bool:
         value = _scalar(_lookup(results, node), node.text)
         found[node.text] = value
         return value
+    if isinstance(node, _BinOp):
+        left, right = _numbers(
+            [_value(node.left, results, found), _value(node.right, results, found)],
+            f"an operand of '{node.op}'",
+        )
+        if node.op == "+":
+            return left + right
+        if node.op == "-":
+            return left - right
+        if node.op == "*":
+            return left * right
+        if right == 0.0:
+            raise _NotEvaluated("division by zero")
+        return left / right
     flat: list[float | bool] = []
     for arg in node.args:
         if not isinstance(arg, _Path):
@@ -587,6 +779,8 @@ def _render(node: _Node) -> str:
         return _fmt(node.value)
     if isinstance(node, _Path):
         return _short(node.text)
+    if isinstance(node, _BinOp):
+        return f"({_render(node.left)} {node.op} {_render(node.right)})"
     return f"{node.name}({', '.join(_render(a) for a in node.args)})"
 
 
@@ -597,7 +791,7 @@ def evaluate_criterion(criterion: Criterion, results: Mapping[str, Any]) -> dict
     ----------
     criterion : Criterion
     results : mapping
-        The results dict (layout in the module docstring of :mod:`quadanalysis.report`).
+        The results dict (``results.json``).
 
     Returns
     -------
@@ -607,7 +801,9 @@ def evaluate_criterion(criterion: Criterion, results: Mapping[str, Any]) -> dict
         found, a list for a ``*`` path), ``operands`` (value of each operand, None where not
         found), ``left`` and ``right`` (first and last operand), ``difference`` and
         ``allowed`` (``|left - right|`` and the tolerance in the unit of ``right``, for
-        ``~=`` only) and ``summary`` (one phrase with the numbers, 3 significant figures).
+        ``~=`` only), ``summary`` (one phrase with the numbers, 3 significant figures,
+        naming the result paths) and ``text`` (the same for a reader: quantities named in
+        words, no paths).
     """
     tree = criterion._tree
     found: dict[str, Any] = {}
@@ -642,6 +838,7 @@ def evaluate_criterion(criterion: Criterion, results: Mapping[str, Any]) -> dict
     out["operands"] = operands + [None] * (len(tree.operands) - len(operands))
     out["left"], out["right"] = out["operands"][0], out["operands"][-1]
     out["summary"] = _summary(tree, out)
+    out["text"] = _reader_text(tree, out, results)
     return out
 
 
@@ -669,16 +866,335 @@ def _summary(tree: _Comparison, out: dict[str, Any]) -> str:
     return f"{phrase}: {out['status']}"
 
 
-def _verdict(statuses: Sequence[str]) -> str:
-    evaluated = [s for s in statuses if s != "not evaluated"]
-    if not evaluated:
-        return "not evaluated"
-    passed = sum(s == "pass" for s in evaluated)
-    if passed == len(evaluated):
-        return "reproduced"
-    if passed == 0:
-        return "not reproduced"
-    return "partly"
+# --------------------------------------------------------------------------------------------
+# the reader's text: quantities in words, numbers in prose
+# --------------------------------------------------------------------------------------------
+
+_SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def prose_number(value: Any, digits: int = 3) -> str:
+    """A number as running text prints it: ``digits`` significant figures, a true minus sign,
+    powers of ten as ``2.35 × 10⁴``; booleans as yes/no; None and NaN as "—".
+
+    Parameters
+    ----------
+    value : float, int, bool, str or None
+    digits : int
+        Significant figures.
+
+    Returns
+    -------
+    str
+    """
+    if value is None:
+        return "—"
+    if isinstance(value, bool | np.bool_):
+        return "yes" if value else "no"
+    if isinstance(value, str):
+        return value
+    if isinstance(value, int | np.integer):
+        return str(int(value)).replace("-", "−")
+    number = float(value)
+    if math.isnan(number):
+        return "—"
+    if math.isinf(number):
+        return "∞" if number > 0 else "−∞"
+    if number == 0.0:
+        return "0"
+    rounded = float(f"{number:.{digits}g}")  # the exponent after rounding: 9.996 → 10.0
+    exponent = math.floor(math.log10(abs(rounded)))
+    if -3 <= exponent < 4:
+        text = _trim(f"{rounded:.{max(digits - 1 - exponent, 0)}f}")
+    else:
+        mantissa = _trim(f"{rounded / 10.0**exponent:.{max(digits - 1, 0)}f}")
+        text = f"{mantissa} × 10{str(exponent).translate(_SUPERSCRIPTS)}"
+    return text.replace("-", "−")
+
+
+def _trim(text: str) -> str:
+    """Trailing zeros of a decimal fraction dropped: "1.50" → "1.5", "2.00" → "2"."""
+    return text.rstrip("0").rstrip(".") if "." in text else text
+
+
+_OP_WORDS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥", "==": "=", "!=": "≠", "~=": "≈"}
+
+#: Metric names and units as the reader sees them.
+METRIC_NAMES: dict[str, tuple[str, str]] = {
+    "rise_time": ("rise time", "s"),
+    "settling_time": ("settling time", "s"),
+    "overshoot_pct": ("overshoot", "%"),
+    "final_error": ("final error h − h_d", "m"),
+    "steady_state_error": ("reference minus mean output over the last 5 %", "m"),
+    "rmse": ("RMS error", "m"),
+    "rmse_after_lag": ("RMS error once its lag is removed", "m"),
+    "max_abs_error": ("largest |h − h_d|", "m"),
+    "lag": ("lag", "s"),
+    "oscillation_count": ("error sign changes", ""),
+    "error_sign_changes": ("error sign changes (no deadband)", ""),
+    "corner_error_ratio": ("corner-to-elsewhere error ratio", ""),
+    "corner_max_abs_error": ("largest error near the corners", "m"),
+    "peak_thrust": ("peak U1", "N"),
+    "success_rate": ("Monte-Carlo success rate", ""),
+}
+
+_STABILITY_NAMES: dict[str, tuple[str, str]] = {
+    "spectral_radius": ("closed-loop spectral radius ρ", ""),
+    "lyapunov_min_eigenvalue": ("smallest eigenvalue of the Lyapunov matrix P", ""),
+    "hessian_condition_number": ("Hessian condition number", ""),
+    "paper_dt": ("sample time at which the condition number is the paper's", "s"),
+    "dt": ("sample time", "s"),
+    "lyapunov_decrease_holds": ("V̇ ≤ −Ka|s| until reaching, nominal plant", ""),
+    "mismatch_check_holds": ("V̇ ≤ −η|s| on the perturbed plants inside the bound", ""),
+    "mismatch_check_fails_beyond": ("the check fails on a plant beyond the bound", ""),
+    "reaching_time_measured": ("measured reaching time", "s"),
+    "reaching_time_exact": ("exact nominal reaching time", "s"),
+    "reaching_time_lyapunov_bound": ("Lyapunov bound |s0|/Ka", "s"),
+    "value_function_monotone": ("optimal cost J* non-increasing", ""),
+    "stable": ("closed loop stable", ""),
+    "asymptotically_stable": ("asymptotically stable", ""),
+    "marginally_stable": ("marginally stable", ""),
+}
+
+
+def _label(path: str) -> tuple[str, str]:
+    """A path in words, and the unit of its value."""
+    parts = path.split(".")
+    names = {n: s.label for n, s in REGISTRY.items()}
+    if parts[0] == "scenario_definitions" and len(parts) >= 3:
+        if parts[-1] == "duration":
+            return f"the {parts[1]}'s duration", "s"
+        return f"the {parts[1]}'s {parts[-1].replace('_', ' ')}", "m"
+    if parts[0] == "scenarios" and len(parts) >= 4:
+        who = names.get(parts[2], parts[2])
+        if parts[3] == "diverged":
+            return f"{who} diverged on the {parts[1]}", ""
+        if parts[3] == "controller_step":
+            return f"{who} sample time", "s"
+        if parts[3] == "metrics" and len(parts) == 5:
+            name, unit = METRIC_NAMES.get(parts[4], (parts[4].replace("_", " "), ""))
+            return f"{who} {name} on the {parts[1]}", unit
+        if parts[3] == "settings" and len(parts) == 5:
+            return f"{who} {parts[4]}", ""
+    if parts[0] == "table1" and len(parts) == 3:
+        if parts[1] == "stability":
+            return "the paper's condition number", ""
+        return f"Table 1 {parts[2]}", ""
+    if parts[0] == "stability" and len(parts) >= 3:
+        if parts[1] == "mpc" and "over_alpha" in parts:
+            return "condition number of the stable weighted designs (α > 1)", ""
+        who = "open loop" if parts[1] == "open_loop" else names.get(parts[1], parts[1])
+        name, unit = _STABILITY_NAMES.get(parts[-1], (parts[-1].replace("_", " "), ""))
+        return f"{who} {name}", unit
+    if parts[0] == "robustness":
+        if parts[1:] == ["verdict", "smc_most_robust"]:
+            return "the robustness study finds SMC the most robust", ""
+        if parts[1] == "summary" and len(parts) >= 4:
+            who = names.get(parts[2], parts[2])
+            name, unit = METRIC_NAMES.get(parts[3], (parts[3].replace("_", " "), ""))
+            stat = {"p95": " (95th percentile)", "median": " (median)"}.get(parts[-1], "")
+            if stat:
+                name = f"Monte-Carlo {name}"
+            return f"{who} {name}{stat}", unit
+    if parts[0] == "open_loop" and len(parts) == 3:
+        what = {"final_altitude": "final altitude",
+                "expected_final_altitude": "closed-form (U1/m − g) t²/2"}  # fmt: skip
+        return f"free fall {what.get(parts[2], parts[2].replace('_', ' '))}", "m"
+    return " ".join(p.replace("_", " ") for p in parts[-2:]), ""
+
+
+def _with_unit(value: Any, unit: str) -> str:
+    text = prose_number(value)
+    if unit and isinstance(value, int | float) and not isinstance(value, bool):
+        return f"{text} %" if unit == "%" else f"{text} {unit}"
+    return text
+
+
+def _describe(node: _Node, value: Any) -> str:
+    """An operand in words with its value."""
+    if isinstance(node, _Literal):
+        return prose_number(node.value)
+    if isinstance(node, _Path):
+        name, unit = _label(node.text)
+        return f"{name} {_with_unit(value, unit)}" if value is not None else name
+    if isinstance(node, _Call):
+        inner = [_label(a.text)[0] if isinstance(a, _Path) else _render(a) for a in node.args]
+        units = [_label(a.text)[1] for a in node.args if isinstance(a, _Path)]
+        unit = units[0] if units else ""
+        word = {"min": "the smallest of", "max": "the largest of", "abs": "|"}[node.name]
+        if node.name == "abs":
+            text = f"|{inner[0]}|"
+        elif len(inner) == 1:
+            text = f"{word.replace(' of', '')} {inner[0]}"
+        else:
+            text = f"{word} {', '.join(inner[:-1])} and {inner[-1]}"
+        return f"{text} {_with_unit(value, unit)}" if value is not None else text
+    # arithmetic: a threshold derived from the run (2 % of the step); the part's "how" says
+    # how, the reader sees its value
+    paths = _paths(node)
+    unit = _label(paths[0].text)[1] if paths else ""
+    return _with_unit(value, unit) if value is not None else _render(node)
+
+
+_MARKS = {"pass": "✓", "fail": "✗", "not evaluated": "?"}
+
+
+def _reader_text(tree: _Comparison, out: dict[str, Any], results: Any) -> str:
+    operands = tree.operands
+    if (
+        len(tree.ops) == 1
+        and tree.ops[0] in ("==", "!=")
+        and any(isinstance(n, _Literal) and isinstance(n.value, bool) for n in operands)
+    ):
+        # "MPC diverged on the step: no ✓" rather than "... no = no"
+        k = 0 if not isinstance(operands[0], _Literal) else 1
+        name = _describe(operands[k], None)
+        value = out["operands"][k]
+        if out["status"] == "not evaluated":
+            return f"{name}: cannot be evaluated ({out['reason']})"
+        return f"{name}: {prose_number(value)} {_MARKS[out['status']]}"
+    pieces = []
+    for k, node in enumerate(operands):
+        pieces.append(_describe(node, out["operands"][k]))
+        if k < len(tree.ops):
+            pieces.append(_OP_WORDS[tree.ops[k]])
+    phrase = " ".join(pieces)
+    if tree.tolerance is not None:
+        tol = f"{prose_number(100 * tree.tolerance)} %" if tree.relative else prose_number(
+            tree.tolerance)  # fmt: skip
+        phrase += f" within {tol}"
+        if out["difference"] is not None and out["right"]:
+            off = 100 * out["difference"] / abs(out["right"])
+            phrase += f" (off by {prose_number(off)} %)"
+    if out["status"] == "not evaluated":
+        return f"{phrase}: cannot be evaluated ({out['reason']})"
+    return f"{phrase} {_MARKS[out['status']]}"
+
+
+# --------------------------------------------------------------------------------------------
+# text templates
+# --------------------------------------------------------------------------------------------
+
+
+def _template_env() -> Any:
+    from jinja2 import StrictUndefined
+    from jinja2.sandbox import ImmutableSandboxedEnvironment
+
+    env = ImmutableSandboxedEnvironment(
+        undefined=StrictUndefined, autoescape=False, keep_trailing_newline=False
+    )
+    env.filters["num"] = lambda v, digits=3: prose_number(v, digits)
+    env.filters["pct"] = lambda v, digits=3: prose_number(100.0 * v, digits) + " %"
+    env.filters["plain"] = lambda v: str(v).replace("_", " ")
+    env.filters["label"] = lambda v: REGISTRY[v].label if v in REGISTRY else str(v)
+    env.filters["words"] = _words
+    env.filters["lookup"] = lambda keys, mapping: [mapping.get(k, k) for k in keys or []]
+    env.filters["log10"] = lambda v: math.log10(v) if v and v > 0 else math.nan
+    env.filters["dominant"] = _dominant
+    return env
+
+
+def _dominant(pairs: Any) -> list[float]:
+    """The [re, im] pair of largest modulus (the dominant eigenvalue), with im ≥ 0."""
+    pairs = [p for p in pairs or [] if isinstance(p, list | tuple) and len(p) == 2]
+    if not pairs:
+        return [math.nan, 0.0]
+    re_part, im_part = max(pairs, key=lambda p: (math.hypot(p[0], p[1]), p[1]))
+    return [float(re_part), abs(float(im_part))]
+
+
+_ENV: Any = None
+
+
+def _words(items: Any) -> str:
+    """["a", "b", "c"] → "a, b and c"."""
+    items = [str(i).replace("_", " ") for i in (items or [])]
+    if not items:
+        return "none"
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def template_context(results: Mapping[str, Any]) -> dict[str, Any]:
+    """The names the claims file's text templates can use.
+
+    ``r`` is the whole results dict; shortcuts: ``m`` (scenario → controller → metrics),
+    ``run`` (scenario → controller → the run's entry), ``st`` (stability), ``rb``
+    (robustness, None when not computed), ``sd`` (scenario definitions), ``ctl``
+    (controllers: labels, colours), ``vehicle`` (preset and parameters), ``hover`` (m g, N),
+    ``step`` / ``trapezoid`` (the scenarios' numbers: ``step.height``, ``step.duration``,
+    ``trapezoid.height``, ``.rate``, ``.hold``, ``.t_start``, ``.duration``), ``defs`` (the
+    metrics' definitions: windows, deadbands) and ``limited`` (the runs with thrust limits).
+    """
+    def mapping(value: Any) -> Mapping[str, Any]:
+        return value if isinstance(value, Mapping) else {}
+
+    scenarios = mapping(results.get("scenarios"))
+    runs = {s: dict(g) for s, g in scenarios.items() if isinstance(g, Mapping)}
+    metrics = {s: {c: (e.get("metrics") or {}) for c, e in g.items() if isinstance(e, Mapping)}
+               for s, g in runs.items()}  # fmt: skip
+    definitions = mapping(results.get("scenario_definitions"))
+    parameters = mapping(results.get("parameters"))
+    values = {row["name"]: row["value"] for row in parameters.get("rows", [])}
+    derived = mapping(parameters.get("derived"))
+
+    def scenario_numbers(name: str) -> dict[str, Any]:
+        spec = definitions.get(name) or {}
+        ref = spec.get("reference") or {}
+        out = {"duration": spec.get("duration")}
+        if ref.get("type") == "Step":
+            out["height"] = abs(ref.get("final", 0.0) - ref.get("initial", 0.0))
+        if ref.get("type") == "Trapezoid":
+            out.update(height=abs(ref.get("target", 0.0) - ref.get("initial", 0.0)),
+                       rate=ref.get("rate"), hold=ref.get("hold"),
+                       t_start=ref.get("t_start"))  # fmt: skip
+        return out
+
+    return {
+        "r": results,
+        "m": metrics,
+        "run": runs,
+        "st": results.get("stability") or {},
+        "rb": results.get("robustness"),
+        "sd": definitions,
+        "ctl": results.get("controllers") or {},
+        "vehicle": {"preset": (results.get("provenance") or {}).get("vehicle_preset"), **values},
+        "hover": derived.get("hover_thrust"),
+        "step": scenario_numbers("step"),
+        "trapezoid": scenario_numbers("trapezoid"),
+        "defs": results.get("metric_definitions") or {},
+        "limited": results.get("limited") or {},
+    }
+
+
+def render_text(template: str, context: Mapping[str, Any]) -> tuple[str, str | None]:
+    """Fill one text template of the claims file.
+
+    Parameters
+    ----------
+    template : str
+        jinja2 text (``{{ st.mpc.dt|num }} s``).
+    context : mapping
+        From :func:`template_context` (plus the claim's own parts and verdict).
+
+    Returns
+    -------
+    text : str
+        The filled text, whitespace normalised; when a name it reads is missing in this run,
+        the text says so instead.
+    error : str or None
+        Why it could not be filled (None when it was).
+    """
+    global _ENV
+    if not template:
+        return "", None
+    if _ENV is None:
+        _ENV = _template_env()
+    try:
+        text = _ENV.from_string(template).render(**context)
+    except Exception as error:  # a name missing in this run: say so, never crash the report
+        message = _one_line(str(error)) or type(error).__name__
+        return f"(not available in this run: {message})", message
+    return _one_line(text), None
 
 
 _LATEX_REPLACEMENTS = ((r"\times", "×"), (r"\cdot", "·"), ("^4", "⁴"), ("^{4}", "⁴"))
@@ -702,29 +1218,63 @@ def evaluate_claims(
     Parameters
     ----------
     results : mapping
-        ``{"scenarios": {scenario: {controller: {"diverged", "metrics", "settings"}}},
-        "stability": {...}, "table1": {...}, "robustness": {...}, ...}``; any part may be
-        missing (the criteria reading it are then "not evaluated").
+        ``results.json`` as the study builds it (``scenarios``, ``stability``, ``table1``,
+        ``robustness``, ...); any part may be missing (the criteria reading it are then "not
+        evaluated", the parts not testable).
     claims : sequence of Claim, optional
         Default :func:`load_claims` ().
 
     Returns
     -------
     list of dict
-        Per claim, in file order: ``id``, ``quote``, ``section``, ``figures`` (list),
-        ``criterion_text``, ``criteria`` (list of :func:`evaluate_criterion` dicts),
-        ``verdict`` (one of :data:`VERDICTS`: "reproduced" when every evaluated criterion
-        passes, "not reproduced" when none does, "partly" otherwise, "not evaluated" when
-        none could be evaluated), ``complete`` (True when every criterion could be
-        evaluated), ``evidence`` (one generated sentence with the measured
-        numbers, 3 significant figures), ``explanation`` (the file's hypothesis) and
-        ``show_explanation`` (True for "not reproduced" and "partly").
+        Per claim, in file order: ``id``, ``quote`` (LaTeX turned into text),
+        ``quote_source``, ``section``, ``figures`` (list), ``parts`` (each: ``says``,
+        ``result`` (:data:`quadanalysis.verdicts.PART_RESULTS`), ``how``, ``threshold``,
+        ``untestable``, ``measured``, ``criteria`` (:func:`evaluate_criterion` dicts)),
+        ``criteria`` (every part's, flattened), ``criterion_text`` (the parts' ``how``
+        joined), ``verdict`` (:data:`quadanalysis.verdicts.VERDICTS`), ``complete`` (every
+        criterion could be evaluated), ``evidence`` (one sentence with the measured numbers,
+        in words), ``explanation`` (the filled template), ``show_explanation`` (the
+        verdict is not "reproduced") and ``text_errors`` (templates that could not be
+        filled, empty normally).
     """
     claims = load_claims() if claims is None else claims
+    context = template_context(results)
     out: list[dict[str, Any]] = []
     for claim in claims:
-        criteria = [evaluate_criterion(c, results) for c in claim.criteria]
-        verdict = _verdict([c["status"] for c in criteria])
+        errors: list[str] = []
+
+        def fill(template: str, local: Mapping[str, Any], errors: list[str] = errors) -> str:
+            text, error = render_text(template, local)
+            if error is not None:
+                errors.append(error)
+            return text
+
+        parts = []
+        for part in claim.parts:
+            criteria = [evaluate_criterion(c, results) for c in part.criteria]
+            result = part_result([c["status"] for c in criteria], part.testable)
+            local = {**context, "criteria": criteria, "result": result}
+            measured = fill(part.measured, local) if part.measured else "; ".join(
+                c["text"] for c in criteria)  # fmt: skip
+            parts.append(
+                {
+                    "says": fill(part.says, local),
+                    "result": result,
+                    "how": fill(part.how, local),
+                    "threshold": fill(part.threshold, local),
+                    "untestable": fill(part.untestable, local),
+                    "measured": measured,
+                    "criteria": criteria,
+                }
+            )
+        verdict = claim_verdict([p["result"] for p in parts])
+        flat = [c for p in parts for c in p["criteria"]]
+        local = {**context, "parts": parts, "verdict": verdict}
+        evidence = "; ".join(
+            f"{p['says']}: {p['result']}" + (f" ({p['measured']})" if p["measured"] else "")
+            for p in parts
+        )
         out.append(
             {
                 "id": claim.id,
@@ -732,33 +1282,18 @@ def evaluate_claims(
                 "quote_source": claim.quote,
                 "section": claim.section,
                 "figures": list(claim.figures),
-                "criterion_text": claim.criterion_text,
-                "criteria": criteria,
+                "parts": parts,
+                "criteria": flat,
+                "criterion_text": " ".join(p["how"] for p in parts if p["how"]),
                 "verdict": verdict,
-                "complete": all(c["status"] != "not evaluated" for c in criteria),
-                "evidence": "Measured: " + "; ".join(c["summary"] for c in criteria) + ".",
-                "explanation": claim.explanation,
-                "show_explanation": verdict in ("not reproduced", "partly"),
+                "complete": all(c["status"] != "not evaluated" for c in flat),
+                "evidence": evidence + ".",
+                "explanation": fill(claim.explanation, local),
+                "show_explanation": verdict != "reproduced",
+                "text_errors": errors,
             }
         )
     return out
-
-
-def verdict_counts(evaluated: Sequence[Mapping[str, Any]]) -> dict[str, int]:
-    """Number of claims per verdict, every verdict of :data:`VERDICTS` present (maybe 0).
-
-    Raises
-    ------
-    ValueError
-        If an entry has a verdict outside :data:`VERDICTS`.
-    """
-    counts = dict.fromkeys(VERDICTS, 0)
-    for entry in evaluated:
-        verdict = entry.get("verdict")
-        if verdict not in counts:
-            raise ValueError(f"claim {entry.get('id')!r} has an unknown verdict {verdict!r}")
-        counts[verdict] += 1
-    return counts
 
 
 # --------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ figure entries the report adds), described by ``quadanalysis/schema/results.sche
 
 from __future__ import annotations
 
+import inspect
 import math
 import traceback
 from collections.abc import Callable
@@ -26,8 +27,17 @@ from typing import Any
 import numpy as np
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS, REGISTRY
-from quadanalysis.paper import evaluate_claims, extra_metrics, verdict_counts
+from quadanalysis.paper import (
+    CORNER_WINDOW,
+    OSCILLATION_BAND,
+    OSCILLATION_DEADBAND,
+    evaluate_claims,
+    extra_metrics,
+    verdict_counts,
+)
+from quadanalysis.metrics import response_metrics
 from quadanalysis.params import PARAMETER_SOURCES, PARAMETER_UNITS, QuadParams
+from quadanalysis.physical_limits import physical_limits
 from quadanalysis.provenance import provenance
 from quadanalysis.robustness.summary import (
     CAMPAIGN_PARTS,
@@ -35,7 +45,14 @@ from quadanalysis.robustness.summary import (
     merge_campaign_parts,
     robustness_summary,
 )
-from quadanalysis.run_metrics import is_chattering, result_metrics
+from quadanalysis.run_metrics import (
+    CHATTER_REVERSALS_PER_SECOND,
+    FINAL_WINDOW,
+    LAG_SEARCH_STEP,
+    MAX_LAG,
+    is_chattering,
+    result_metrics,
+)
 from quadanalysis.runs import Runner
 from quadanalysis.scenarios import OPEN_LOOP_THRUST_FRACTIONS, SCENARIOS
 from quadanalysis.settings import Settings
@@ -45,6 +62,9 @@ from quadanalysis.table1 import load_table1
 
 __all__ = [
     "RUN_SCENARIOS",
+    "LIMITED_SCENARIOS",
+    "METRIC_DEFINITIONS",
+    "practical_smc",
     "ROBUSTNESS_HIDDEN_KEYS",
     "RunRecord",
     "ScenarioRun",
@@ -59,6 +79,25 @@ Progress = Callable[[str], None] | None
 
 #: The closed-loop scenarios every controller runs in a study.
 RUN_SCENARIOS: tuple[str, ...] = ("step", "trapezoid", "sine")
+
+#: The scenarios of the paper's figures that are also run with 0 <= U1 <= U1_max (Figs 4-9).
+LIMITED_SCENARIOS: tuple[str, ...] = ("step", "trapezoid")
+
+#: How the metrics are defined (windows, deadbands, search ranges): the claims' texts and the
+#: report quote these instead of typing them.
+METRIC_DEFINITIONS: dict[str, float] = {
+    # the settling band response_metrics uses by default (fraction of the step)
+    "settling_band": float(inspect.signature(response_metrics).parameters["band"].default),
+    "final_window": FINAL_WINDOW,
+    "oscillation_deadband": OSCILLATION_DEADBAND,
+    "oscillation_band": OSCILLATION_BAND,
+    "corner_window": CORNER_WINDOW,
+    "lag_search_step": LAG_SEARCH_STEP,
+    "max_lag": MAX_LAG,
+    "chatter_reversals_per_second": CHATTER_REVERSALS_PER_SECOND,
+    # digits a double carries: −log10 of its machine epsilon
+    "double_precision_digits": float(-np.log10(np.finfo(float).eps)),
+}
 
 #: Keys of the robustness campaign left out of a study: wall-clock timings (they would make two
 #: builds differ) and the raw Monte-Carlo draws (too long to show).
@@ -98,6 +137,8 @@ class RunRecord:
         The controller's own report of its settings.
     metrics : dict
         :func:`~quadanalysis.run_metrics.result_metrics` plus the claim metrics.
+    physical_limits : dict
+        :func:`~quadanalysis.physical_limits.physical_limits` of the applied thrust.
     """
 
     status: str
@@ -111,6 +152,7 @@ class RunRecord:
     plant_step: float | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)
+    physical_limits: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         if self.status != "ok":
@@ -127,6 +169,7 @@ class RunRecord:
             "plant_step": self.plant_step,
             "settings": self.settings,
             "metrics": self.metrics,
+            "physical_limits": self.physical_limits,
         }
 
 
@@ -165,6 +208,12 @@ class Study:
         Verdicts of :func:`quadanalysis.paper.evaluate_claims`.
     sections : dict
         Part → ``{"status": "ok" | "failed", "error": str | None}``.
+    limited : dict or None
+        Scenario → name → :class:`ScenarioRun` of the Fig 4-9 runs with 0 ≤ U1 ≤ U1_max: the
+        paper's three laws, and the practical SMC variant (:func:`practical_smc`).
+    sensitivity : dict or None
+        The verdicts over the sensitivity variants
+        (:func:`quadanalysis.sensitivity.sensitivity_table`).
     """
 
     settings: Settings
@@ -180,15 +229,24 @@ class Study:
     claims: list[dict[str, Any]] | None
     sections: dict[str, dict[str, Any]]
     include_robustness: bool = True
+    limited: dict[str, dict[str, ScenarioRun]] | None = None
+    sensitivity: dict[str, Any] | None = None
 
     def result(self, scenario: str, controller: str) -> SimulationResult | None:
         """The run of ``controller`` on ``scenario`` (None if it failed)."""
         return self.runs[scenario][controller].result
 
+    def limited_result(self, scenario: str, name: str) -> SimulationResult | None:
+        """The run of ``name`` on ``scenario`` with thrust limits (None if absent or failed)."""
+        run = (self.limited or {}).get(scenario, {}).get(name)
+        return None if run is None else run.result
+
     def to_dict(self) -> dict[str, Any]:
         """The study as JSON-ready data (``results.json`` less ``figures``)."""
         out = self._data()
         out["claims"] = self.claims
+        if self.sensitivity is not None:
+            out["sensitivity"] = self.sensitivity
         out["summary"] = _summary(out, self.sections)
         return out
 
@@ -224,6 +282,8 @@ class Study:
             },
             "stability": self.stability_data,
             "sections": {name: dict(state) for name, state in self.sections.items()},
+            "metric_definitions": dict(METRIC_DEFINITIONS),
+            "limited": _limited_data(self.settings, self.limited),
         }
         if self.include_robustness:
             out["robustness"] = self.robustness
@@ -231,6 +291,77 @@ class Study:
 
 
 # --------------------------------------------------------------------------- parts
+def practical_smc(settings: Settings) -> dict[str, Any] | None:
+    """The practical variant of the SMC run beside the paper's law under thrust limits.
+
+    The paper's sgn law chatters at the sample rate; its practical form replaces sgn(s) by
+    tanh(s/φ), a boundary layer of the configured width φ. None when the configured law
+    already has a boundary layer (it is then the practical one).
+
+    Returns
+    -------
+    dict or None
+        ``name`` (its key in the limited runs), ``switching``, ``boundary_layer`` (m/s).
+    """
+    smc = settings.controllers["smc"]
+    if smc.switching != "sgn":
+        return None
+    return {"name": "smc-tanh", "switching": "tanh", "boundary_layer": smc.boundary_layer}
+
+
+def _limited_runs(runner: Runner, say: Callable[[str], None]) -> dict[str, dict[str, ScenarioRun]]:
+    variant = practical_smc(runner.settings)
+    out: dict[str, dict[str, ScenarioRun]] = {}
+    for scenario in LIMITED_SCENARIOS:
+        out[scenario] = {}
+        names: list[tuple[str, str, dict[str, Any]]] = [(n, n, {}) for n in PAPER_CONTROLLERS]
+        if variant is not None:
+            names.append((variant["name"], "smc", {"switching": variant["switching"],
+                          "boundary_layer": variant["boundary_layer"]}))  # fmt: skip
+        for key, controller, options in names:
+            say(f"simulate {key} on {scenario} with thrust limits")
+            try:
+                result = runner.run(controller, scenario, saturate=True, **options)
+                record = _record(result)
+            except Exception as error:
+                result, record = None, RunRecord(status="failed", error=error_text(error))
+            out[scenario][key] = ScenarioRun(scenario, key, result, record)
+    return out
+
+
+def _limited_data(
+    settings: Settings, limited: dict[str, dict[str, ScenarioRun]] | None
+) -> dict[str, Any] | None:
+    if limited is None:
+        return None
+    return {
+        "thrust_limits": [0.0, settings.vehicle.U1_max],
+        "practical_smc": practical_smc(settings),
+        "scenarios": {
+            scenario: {name: run.record.to_dict() for name, run in group.items()}
+            for scenario, group in limited.items()
+        },
+    }
+
+
+def with_limited_runs(data: dict[str, Any], practical: bool = False) -> dict[str, Any] | None:
+    """``data`` (results) with the Fig 4-9 runs replaced by their thrust-limited runs: the
+    paper's laws, or with ``practical`` the SMC replaced by its practical variant. None when
+    the study has no limited runs."""
+    limited = data.get("limited")
+    if not limited:
+        return None
+    scenarios = {s: dict(group) for s, group in data["scenarios"].items()}
+    variant = limited.get("practical_smc")
+    for scenario, group in limited["scenarios"].items():
+        for name in PAPER_CONTROLLERS:
+            if name in group:
+                scenarios[scenario][name] = group[name]
+        if practical and variant is not None and variant["name"] in group:
+            scenarios[scenario]["smc"] = group[variant["name"]]
+    return {**data, "scenarios": scenarios}
+
+
 def _parameters(settings: Settings) -> dict[str, Any]:
     vehicle = settings.vehicle
     default = QuadParams()
@@ -318,6 +449,7 @@ def _record(result: SimulationResult) -> RunRecord:
         plant_step=summary["plant_step"],
         settings=summary["controller_settings"],
         metrics=_metrics(result),
+        physical_limits=physical_limits(result),
     )
 
 
@@ -484,6 +616,14 @@ def run_study(
         "status": "failed" if failed_runs else "ok",
         "error": ("failed: " + ", ".join(failed_runs)) if failed_runs else None,
     }
+    limited = _limited_runs(runner, say)
+    failed_limited = [
+        f"{c} on {s}" for s in limited for c, run in limited[s].items() if run.record.status != "ok"
+    ]
+    sections["limited_runs"] = {
+        "status": "failed" if failed_limited else "ok",
+        "error": ("failed: " + ", ".join(failed_limited)) if failed_limited else None,
+    }
 
     say("stability evidence")
 
@@ -507,6 +647,7 @@ def run_study(
         claims=None,
         sections=sections,
         include_robustness=include_robustness,
+        limited=limited,
     )
     if before_robustness is not None:
         before_robustness(study)
@@ -530,10 +671,19 @@ def run_study(
 
 
 def _claims(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """The claims judged on the study, with their verdicts under thrust limits beside."""
+    under: dict[str, dict[str, str]] = {}
+    for setting, practical in (("paper_laws", False), ("practical_smc", True)):
+        variant = with_limited_runs(data, practical)
+        if variant is None or (practical and not (data["limited"] or {}).get("practical_smc")):
+            continue
+        for claim in evaluate_claims(variant):
+            under.setdefault(claim["id"], {})[setting] = claim["verdict"]
     rows = []
     for claim in evaluate_claims(data):
         row = dict(claim)
         for key in ("id", "quote", "section", "figure", "verdict", "evidence", "explanation"):
             row.setdefault(key, None)
+        row["under_limits"] = under.get(claim["id"], {})
         rows.append(row)
     return rows

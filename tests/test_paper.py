@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from quadanalysis.controllers import CONTROLLER_NAMES
 from quadanalysis.metrics import RESPONSE_METRIC_KEYS, step_metrics
 from quadanalysis.paper import (
     CLAIM_FIELDS,
+    PART_FIELDS,
     VERDICTS,
     corner_error_ratio,
     evaluate_claims,
@@ -24,6 +26,9 @@ from quadanalysis.paper import (
     load_claims,
     oscillation_count,
     parse_criterion,
+    prose_number,
+    render_text,
+    template_context,
     verdict_counts,
 )
 from quadanalysis.scenarios import SCENARIO_NAMES, get_scenario, result_metrics, run_scenario
@@ -43,18 +48,29 @@ def write_claims(tmp_path: Path, body: str) -> Path:
     return path
 
 
-def claim_toml(claim_id: str = "a-claim", criteria: str = '["x.y > 1"]', **extra: str) -> str:
+def claim_toml(
+    claim_id: str = "a-claim",
+    criteria: str = '["x.y > 1"]',
+    *,
+    parts: list[dict[str, str]] | None = None,
+    **extra: str,
+) -> str:
+    """One claim in the file's format: ``criteria`` make a single part unless ``parts`` (each
+    a dict of TOML values by field) are given."""
     fields = {
         "id": f'"{claim_id}"',
         "quote": '"q"',
         "section": '"5"',
         "figures": "[4]",
-        "criteria": criteria,
-        "criterion_text": '"t"',
         "explanation": '"e"',
     }
     fields.update(extra)
-    return "[[claim]]\n" + "".join(f"{k} = {v}\n" for k, v in fields.items())
+    if parts is None:
+        parts = [{"says": '"s"', "criteria": criteria, "how": '"t"', "threshold": '"why"'}]
+    text = "[[claim]]\n" + "".join(f"{k} = {v}\n" for k, v in fields.items() if v is not None)
+    for part in parts:
+        text += "[[claim.part]]\n" + "".join(f"{k} = {v}\n" for k, v in part.items())
+    return text
 
 
 # --------------------------------------------------------------------------------------------
@@ -88,10 +104,37 @@ def test_shipped_claims_load_and_parse() -> None:
     assert REQUIRED_IDS <= set(ids)
     assert {c.section for c in claims} == {"4", "5"}
     for claim in claims:
-        assert claim.criteria, claim.id
+        assert claim.parts, claim.id
+        assert claim.criteria == tuple(c for p in claim.parts for c in p.criteria)
+        assert any(p.testable for p in claim.parts), claim.id
         for criterion in claim.criteria:
             assert parse_criterion(criterion.text).paths == criterion.paths
+        for part in claim.parts:
+            # every threshold written into a criterion comes with its reason
+            if any(c.numbers for c in part.criteria):
+                assert part.threshold.strip(), (claim.id, part.says)
         assert all(3 <= f <= 9 for f in claim.figures), claim.id
+
+
+# Numbers that are references, not values: equation, figure, section and table numbers.
+_REFERENCE = re.compile(
+    r"(eqs?\. \(\d+\)(?:[–-]\(\d+\))?|\(\d+\)|Figs?\.? \d+(?:[–-]\d+)?|[Ff]igure \d+|1/s"
+    r"|section \d+(?:\.\d+)?|sections? \d+(?: and \d+)?|Table \d|6-DOF|12-state|x̃ᵀ|10⁶|"
+    r"ΦᵀΦ|0 ≤ U1|U1|s0|Ω²|s²|m²)"
+)
+
+
+def _typed_numbers(template: str) -> list[str]:
+    """Digits in a template outside its {{ }} / {% %} placeholders and references."""
+    text = re.sub(r"\{\{.*?\}\}|\{%.*?%\}", " ", template, flags=re.S)
+    text = _REFERENCE.sub(" ", text)
+    return re.findall(r"\d+(?:\.\d+)?", text)
+
+
+def test_explanations_type_no_numbers() -> None:
+    """Every number in an explanation comes from the run (a placeholder), none is typed."""
+    for claim in load_claims():
+        assert _typed_numbers(claim.explanation) == [], claim.id
 
 
 @pytest.mark.skipif(not PAPER.exists(), reason="paper text not available")
@@ -107,38 +150,37 @@ def test_shipped_criteria_read_known_keys() -> None:
     table1 = load_table1()
     config = load_config(None)
     settings = {name: config.make_controller(name).settings() for name in CONTROLLER_NAMES}
-    metric_keys = set(RESPONSE_METRIC_KEYS) | EXTRA_KEYS
+    metric_keys = set(RESPONSE_METRIC_KEYS) | EXTRA_KEYS | {"final_error", "rmse_after_lag"}
     for claim in load_claims():
         for path in (p for c in claim.criteria for p in c.paths):
             parts = path.split(".")
             if parts[0] == "scenarios":
                 assert parts[1] in SCENARIO_NAMES and parts[2] in CONTROLLER_NAMES, path
-                assert parts[3] in ("metrics", "settings", "diverged"), path
+                assert parts[3] in ("metrics", "settings", "diverged", "controller_step"), path
                 if parts[3] == "metrics":
                     assert parts[4] in metric_keys, path
                 if parts[3] == "settings":
                     assert parts[4] in settings[parts[2]], path
             elif parts[0] == "table1":
                 assert parts[2] in table1[parts[1]], path
+            elif parts[0] == "scenario_definitions":
+                assert parts[1] in SCENARIO_NAMES, path
+                spec = get_scenario(parts[1]).to_dict()
+                assert parts[2] in spec, path
             else:
                 assert parts[0] in ("stability", "robustness", "open_loop"), path
 
 
 def test_condition_number_claim_reads_the_paper_value() -> None:
     (claim,) = [c for c in load_claims() if c.id == "mpc-condition-number"]
-    assert "table1.stability.condition_number" in claim.criteria[0].paths
-    out = evaluate_claims(
-        {
-            "table1": load_table1(),
-            "stability": {"mpc": {"hessian_condition_number": 2.35e4}},
-        },
-        [claim],
-    )[0]
-    # DESIGN.md section 5: 2.35e4 at dt = 0.05 is 15 % off the paper's 2.04e4
-    assert out["criteria"][0]["status"] == "fail"
-    assert out["criteria"][0]["right"] == 2.04e4
-    assert out["criteria"][1]["status"] == "not evaluated"
-    assert out["verdict"] == "not reproduced"
+    # DESIGN.md section 5: the paper's 2.04e4 is reached at dt = 0.0483 s for m = 0.65
+    out = evaluate_claims({"stability": {"mpc": {"paper_dt": 0.04826}}}, [claim])[0]
+    assert [p["result"] for p in out["parts"]] == ["holds", "not testable"]
+    assert out["verdict"] == "partly"
+    out = evaluate_claims({"stability": {"mpc": {"paper_dt": 0.5}}}, [claim])[0]
+    assert out["verdict"] == "contradicted"
+    out = evaluate_claims({}, [claim])[0]
+    assert out["verdict"] == "not testable"
 
 
 # --------------------------------------------------------------------------------------------
@@ -151,6 +193,7 @@ R = {
     "mixed": [1.0, True],
     "empty": [],
     "rows": [{"c": 5.0}, {"c": 1.0}, {"c": 7.0}],
+    "designs": [{"c": 5.0, "stable": True}, {"c": 1.0, "stable": False}, {"c": 9.0}],
     "open-loop": {"v": 4},
     "s": "text",
 }
@@ -204,6 +247,20 @@ R = {
         ("a.x ~= 2.5 within 0.5", "pass"),
         ("a.x ~= 2.5 within 0.4", "fail"),
         ("a.x ~= a.z within 0", "pass"),
+        # arithmetic, with precedence and parentheses
+        ("a.x + 1 > 2.5", "pass"),
+        ("a.x + 1 > 3.5", "fail"),
+        ("a.x * a.y == 6", "pass"),
+        ("a.y - a.x * 2 == -1", "pass"),
+        ("(a.y - a.x) * 2 == 2", "pass"),
+        ("a.y / a.x == 1.5", "pass"),
+        ("abs(a.n - a.x) == 3.5", "pass"),
+        ("max(rows.*.c) - min(rows.*.c) == 6", "pass"),
+        ("0.5 * a.x <= a.x", "pass"),
+        # filtered wildcard: only the elements whose key is true
+        ("min(designs.*[stable].c) == 5", "pass"),
+        ("max(designs.*[stable].c) == 5", "pass"),
+        ("min(designs.*.c) == 1", "pass"),
     ],
 )
 def test_operators(expression: str, status: str) -> None:
@@ -247,6 +304,10 @@ def test_values_are_reported() -> None:
         ("max(mixed.*) > 0", "boolean"),
         ("max(a.*) > 0", "NaN"),
         ("min(s.*) > 0", "not a list"),
+        ("a.x / 0 > 1", "division by zero"),
+        ("a.x + a.flag > 1", "boolean"),
+        ("min(designs.*[none].c) > 0", "no value"),
+        ("a.z > null.x", "'null'"),
     ],
 )
 def test_not_evaluated_never_raises(expression: str, reason_part: str) -> None:
@@ -269,7 +330,8 @@ def test_not_evaluated_never_raises(expression: str, reason_part: str) -> None:
         "lambda: 1",
         "a.x == 1; import os",
         "a.x == 'text'",
-        "a.x + 1 > 2",
+        "a.x +1 > 2",
+        "a.x ** 2 > 2",
         "a.x > 1 and a.y > 1",
         "a.x",
         "1 < 2",
@@ -283,7 +345,8 @@ def test_not_evaluated_never_raises(expression: str, reason_part: str) -> None:
         "abs(lst.*) > 1",
         "min() > 1",
         "a.x > ",
-        "(a.x) > 1",
+        "(a.x > 1",
+        "a.x * lst.* > 1",
         "a.x > 1 extra",
         "",
     ],
@@ -300,7 +363,7 @@ def test_unsafe_expression_is_rejected_at_load(tmp_path: Path) -> None:
     with pytest.raises(ValueError) as err:
         load_claims(path)
     message = str(err.value)
-    assert "'bad-one'" in message and "criteria[1]" in message and "\n" not in message
+    assert "'bad-one'" in message and "part[0].criteria[1]" in message and "\n" not in message
 
 
 # --------------------------------------------------------------------------------------------
@@ -313,18 +376,36 @@ def test_unsafe_expression_is_rejected_at_load(tmp_path: Path) -> None:
     [
         (claim_toml("c-1", colour='"red"'), "c-1", "colour"),
         (claim_toml("c-1") + claim_toml("c-1"), "c-1", "id"),
-        (claim_toml("c-1", criteria='["x.y >"]'), "c-1", "criteria[0]"),
-        (claim_toml("c-1", criteria="[]"), "c-1", "criteria"),
-        (claim_toml("c-1", criteria='"x.y > 1"'), "c-1", "criteria"),
+        (claim_toml("c-1", criteria='["x.y >"]'), "c-1", "part[0].criteria[0]"),
+        (claim_toml("c-1", criteria="[]"), "c-1", "part[0].criteria"),
+        (claim_toml("c-1", criteria='"x.y > 1"'), "c-1", "part[0].criteria"),
         (claim_toml("c-1", section='"6"'), "c-1", "section"),
         (claim_toml("c-1", section="5"), "c-1", "section"),
         (claim_toml("c-1", figures="[12]"), "c-1", "figures"),
         (claim_toml("c-1", figures='["4"]'), "c-1", "figures"),
         (claim_toml("c-1", quote='""'), "c-1", "quote"),
         (claim_toml("Not_Kebab"), "Not_Kebab", "id"),
-        (claim_toml("c-1").replace('explanation = "e"\n', ""), "c-1", "explanation"),
+        (claim_toml("c-1", explanation=None), "c-1", "explanation"),
+        (claim_toml("c-1", parts=[]), "c-1", "part"),
+        # a number in a criterion needs its reason
+        (claim_toml("c-1", parts=[{"says": '"s"', "criteria": '["x.y > 1"]', "how": '"t"'}]),
+         "c-1", "part[0].threshold"),
+        (claim_toml("c-1", parts=[{"says": '"s"', "criteria": '["x.y ~= x.z within 5%"]',
+                                   "how": '"t"'}]), "c-1", "part[0].threshold"),
+        # a part without criteria must say why it cannot be tested, and nothing else
+        (claim_toml("c-1", parts=[{"says": '"s"'}]), "c-1", "part[0].criteria"),
+        (claim_toml("c-1", parts=[{"says": '"s"', "untestable": '"u"', "how": '"t"'}]),
+         "c-1", "part[0].how"),
+        (claim_toml("c-1", parts=[{"says": '"s"', "criteria": '["x.y > x.z"]', "how": '"t"',
+                                   "untestable": '"u"'}]), "c-1", "part[0].untestable"),
+        (claim_toml("c-1", parts=[{"says": '"s"', "criteria": '["x.y > x.z"]'}]), "c-1",
+         "part[0].how"),
+        (claim_toml("c-1", parts=[{"says": '""', "criteria": '["x.y > x.z"]', "how": '"t"'}]),
+         "c-1", "part[0].says"),
+        (claim_toml("c-1", parts=[{"says": '"s"', "criteria": '["x.y > x.z"]', "how": '"t"',
+                                   "colour": '"red"'}]), "c-1", "part[0].colour"),
     ],
-)
+)  # fmt: skip
 def test_invalid_claims_name_id_and_field(
     tmp_path: Path, body: str, claim_id: str, field: str
 ) -> None:
@@ -349,58 +430,62 @@ def test_claim_fields_roundtrip(tmp_path: Path) -> None:
     (claim,) = load_claims(write_claims(tmp_path, claim_toml("c-1", figures="[7, 8]")))
     assert claim.id == "c-1" and claim.section == "5" and claim.figures == (7, 8)
     assert [c.text for c in claim.criteria] == ["x.y > 1"]
-    assert set(CLAIM_FIELDS) == {
-        "id",
-        "quote",
-        "section",
-        "figures",
-        "criteria",
-        "criterion_text",
-        "explanation",
-    }
+    assert [p.says for p in claim.parts] == ["s"] and claim.parts[0].threshold == "why"
+    assert set(CLAIM_FIELDS) == {"id", "quote", "section", "figures", "explanation", "part"}
+    assert set(PART_FIELDS) == {"says", "criteria", "how", "threshold", "untestable", "measured"}
 
 
 # --------------------------------------------------------------------------------------------
 # verdicts
 # --------------------------------------------------------------------------------------------
 
-TWO = '["m.a < 1", "m.b < 1"]'
+TWO_PARTS = [
+    {"says": '"a small"', "criteria": '["m.a < 1"]', "how": '"t"', "threshold": '"w"'},
+    {"says": '"b small"', "criteria": '["m.b < 1"]', "how": '"t"', "threshold": '"w"'},
+]
+UNTESTABLE = {"says": '"vague"', "untestable": '"no scale"'}
 
 
 @pytest.mark.parametrize(
-    ("results", "verdict", "complete"),
+    ("parts", "results", "verdict", "complete"),
     [
-        ({"m": {"a": 0.5, "b": 0.5}}, "reproduced", True),
-        ({"m": {"a": 2.0, "b": 2.0}}, "not reproduced", True),
-        ({"m": {"a": 0.5, "b": 2.0}}, "partly", True),
-        ({"m": {"a": 0.5}}, "reproduced", False),
-        ({"m": {"a": 2.0}}, "not reproduced", False),
-        ({"m": {"a": 0.5, "b": math.nan}}, "reproduced", False),
-        ({"m": {}}, "not evaluated", False),
-        ({}, "not evaluated", False),
+        (TWO_PARTS, {"m": {"a": 0.5, "b": 0.5}}, "reproduced", True),
+        (TWO_PARTS, {"m": {"a": 2.0, "b": 2.0}}, "contradicted", True),
+        # half true and half refuted is a contradiction, not "partly"
+        (TWO_PARTS, {"m": {"a": 0.5, "b": 2.0}}, "contradicted", True),
+        (TWO_PARTS, {"m": {"a": 0.5}}, "partly", False),
+        (TWO_PARTS, {"m": {"a": 2.0}}, "contradicted", False),
+        (TWO_PARTS, {"m": {"a": 0.5, "b": math.nan}}, "partly", False),
+        (TWO_PARTS, {"m": {}}, "not testable", False),
+        (TWO_PARTS, {}, "not testable", False),
+        (TWO_PARTS[:1] + [UNTESTABLE], {"m": {"a": 0.5}}, "partly", True),
+        (TWO_PARTS[:1] + [UNTESTABLE], {"m": {"a": 2.0}}, "contradicted", True),
+        ([UNTESTABLE], {}, "not testable", True),
     ],
 )
 def test_verdict_logic(
-    tmp_path: Path, results: dict[str, Any], verdict: str, complete: bool
+    tmp_path: Path, parts: list, results: dict[str, Any], verdict: str, complete: bool
 ) -> None:
-    claims = load_claims(write_claims(tmp_path, claim_toml("c-1", criteria=TWO)))
+    claims = load_claims(write_claims(tmp_path, claim_toml("c-1", parts=parts)))
     (out,) = evaluate_claims(results, claims)
     assert out["verdict"] == verdict
     assert out["complete"] is complete
-    assert out["show_explanation"] is (verdict in ("not reproduced", "partly"))
+    assert out["show_explanation"] is (verdict != "reproduced")
     assert out["explanation"] == "e"
-    assert [c["expression"] for c in out["criteria"]] == ["m.a < 1", "m.b < 1"]
-    if "b" not in results.get("m", {}):
+    expressions = [c["expression"] for p in out["parts"] for c in p["criteria"]]
+    assert [c["expression"] for c in out["criteria"]] == expressions
+    if "b" not in results.get("m", {}) and len(out["criteria"]) == 2:
         assert "missing key" in out["criteria"][1]["reason"]
         assert "m" in out["criteria"][1]["reason"]
 
 
-def test_evidence_quotes_numbers_to_three_significant_figures(tmp_path: Path) -> None:
-    claims = load_claims(write_claims(tmp_path, claim_toml("c-1", criteria=TWO)))
+def test_evidence_quotes_numbers_in_prose(tmp_path: Path) -> None:
+    claims = load_claims(write_claims(tmp_path, claim_toml("c-1", parts=TWO_PARTS)))
     (out,) = evaluate_claims({"m": {"a": 0.123456, "b": 23508.69}}, claims)
-    assert out["verdict"] == "partly"
-    assert "0.123" in out["evidence"] and "2.35e4" in out["evidence"]
+    assert out["verdict"] == "contradicted"
+    assert "0.123" in out["evidence"] and "2.35 × 10⁴" in out["evidence"]
     assert "0.1234" not in out["evidence"]
+    assert [p["result"] for p in out["parts"]] == ["holds", "fails"]
 
 
 def test_evaluate_claims_output_fields(tmp_path: Path) -> None:
@@ -410,22 +495,71 @@ def test_evaluate_claims_output_fields(tmp_path: Path) -> None:
     assert out["figures"] == [7, 8] and out["criterion_text"] == "t"
     assert out["verdict"] == "reproduced"
     assert out["criteria"][0]["left"] == 3.0 and out["criteria"][0]["right"] == 1.0
+    assert out["parts"][0]["threshold"] == "why" and out["text_errors"] == []
 
 
 @pytest.mark.parametrize("results", [{}, {"scenarios": 5}, {"scenarios": {"step": []}}])
 def test_shipped_claims_on_empty_results(results: dict[str, Any]) -> None:
     out = evaluate_claims(results)
-    assert all(entry["verdict"] == "not evaluated" for entry in out)
-    assert verdict_counts(out)["not evaluated"] == len(out)
+    assert all(entry["verdict"] == "not testable" for entry in out)
+    assert verdict_counts(out)["not testable"] == len(out)
 
 
 def test_verdict_counts() -> None:
     entries = [{"id": "a", "verdict": "reproduced"}, {"id": "b", "verdict": "partly"}] * 2
     counts = verdict_counts(entries)
     assert list(counts) == list(VERDICTS)
-    assert counts == {"reproduced": 2, "partly": 2, "not reproduced": 0, "not evaluated": 0}
+    assert counts == {"reproduced": 2, "partly": 2, "contradicted": 0, "not testable": 0}
     with pytest.raises(ValueError, match="'c'"):
         verdict_counts([{"id": "c", "verdict": "maybe"}])
+
+
+# --------------------------------------------------------------------------------------------
+# text templates and prose numbers
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [
+        (0.00249, "0.00249"),
+        (9.63, "9.63"),
+        (23508.69, "2.35 × 10⁴"),
+        (-0.2113, "−0.211"),
+        (1.0, "1"),
+        (9.996, "10"),
+        (1.2e-14, "1.2 × 10⁻¹⁴"),
+        (5, "5"),
+        (True, "yes"),
+        (None, "—"),
+        (math.nan, "—"),
+        (math.inf, "∞"),
+    ],
+)
+def test_prose_number(value, text):
+    assert prose_number(value) == text
+
+
+def test_templates_fill_from_the_results() -> None:
+    results = {
+        "stability": {"mpc": {"dt": 0.02, "closed_loop_eigenvalues": [[0.5, 0.2], [0.9, 0.0]]}},
+        "scenarios": {"step": {"mpc": {"metrics": {"overshoot_pct": 4.7}}}},
+        "robustness": None,
+    }
+    context = template_context(results)
+    text, error = render_text("Δt = {{ st.mpc.dt|num }} s, {{ m.step.mpc.overshoot_pct }}", context)
+    assert error is None and text == "Δt = 0.02 s, 4.7"
+    text, _ = render_text("{{ (st.mpc.closed_loop_eigenvalues|dominant)[0] }}", context)
+    assert text == "0.9"
+    text, _ = render_text("{% if rb %}ran{% else %}not run{% endif %}", context)
+    assert text == "not run"
+    text, error = render_text("{{ st.pid.Kp }}", context)
+    assert error is not None and "not available" in text
+
+
+def test_templates_are_sandboxed() -> None:
+    text, error = render_text("{{ ''.__class__.__mro__ }}", template_context({}))
+    assert error is not None and "__mro__" not in text.replace("not available", "")
 
 
 # --------------------------------------------------------------------------------------------
@@ -568,8 +702,15 @@ def by_id(evaluated: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return {entry["id"]: entry for entry in evaluated}
 
 
+DEFINITIONS = {name: get_scenario(name).to_dict() for name in SCENARIO_NAMES}
+
+
 def test_claims_on_real_pid_and_smc_step(step_runs: dict[str, Any]) -> None:
-    results = {"scenarios": {"step": step_runs}, "table1": load_table1()}
+    results = {
+        "scenarios": {"step": step_runs},
+        "table1": load_table1(),
+        "scenario_definitions": DEFINITIONS,
+    }
     out = by_id(evaluate_claims(results))
 
     smc = step_runs["smc"]["metrics"]
@@ -592,12 +733,13 @@ def test_claims_on_real_pid_and_smc_step(step_runs: dict[str, Any]) -> None:
     assert claim["verdict"] == "reproduced"
 
     # DESIGN.md section 5: the PID's slow pole (-0.211) makes it settle much later than the
-    # SMC (exp(-4 t) after a 0.1 s reaching phase); the MPC half is not evaluated here
+    # SMC (exp(-4 t) after a 0.1 s reaching phase); the MPC half is not evaluated here, so
+    # the one part of the claim cannot be tested in these results
     slow = out["pid-slowest-to-steady-state"]
     assert [c["status"] for c in slow["criteria"]] == ["not evaluated", "pass"]
     assert "scenarios.step.mpc" in slow["criteria"][0]["reason"]
-    assert slow["verdict"] == "reproduced" and slow["complete"] is False
-    assert f"({step_runs['pid']['metrics']['settling_time']:.3g})" in slow["evidence"]
+    assert slow["verdict"] == "not testable" and slow["complete"] is False
+    assert prose_number(step_runs["pid"]["metrics"]["settling_time"]) in slow["evidence"]
 
     table = out["table1-parameters"]
     statuses = {c["expression"].split(".")[2]: c["status"] for c in table["criteria"]}
@@ -612,7 +754,11 @@ def test_claims_on_real_mpc_step(step_runs: dict[str, Any]) -> None:
     # DESIGN.md section 5: this MPC formulation gives no overshoot, about 75 samples
     # (3.75 s at dt = 0.05) to settle against the PID's long tail
     assert runs["mpc"]["metrics"]["overshoot_pct"] == pytest.approx(0.0, abs=1e-6)
-    assert out["mpc-step-small-overshoot"]["verdict"] == "not reproduced"
+    assert out["mpc-step-small-overshoot"]["verdict"] == "contradicted"
+    # one part fails (no oscillation), the other holds (settles before the PID): contradicted
+    mixed = out["mpc-step-initial-oscillation-then-faster-than-pid"]
+    assert [p["result"] for p in mixed["parts"]] == ["fails", "holds"]
+    assert mixed["verdict"] == "contradicted"
     assert out["mpc-step-small-overshoot"]["show_explanation"] is True
     assert out["pid-slowest-to-steady-state"]["verdict"] == "reproduced"
     assert out["pid-slowest-to-steady-state"]["complete"] is True

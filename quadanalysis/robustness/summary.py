@@ -34,6 +34,8 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.robustness.campaign import monte_carlo_jobs, monte_carlo_summary, simulate_jobs
 from quadanalysis.robustness.coupled import coupled_study
@@ -44,7 +46,10 @@ from quadanalysis.settings import Settings
 from quadanalysis.simulate import _jsonable
 
 __all__ = [
+    "ALTITUDE_TOLERANCE",
     "CAMPAIGN_PARTS",
+    "TOLERANCE_RULES",
+    "coupled_offsets",
     "campaign_part",
     "format_campaign",
     "merge_campaign_parts",
@@ -239,26 +244,124 @@ def _theory(runner: Runner) -> dict[str, Any]:
     }
 
 
+#: Differences of altitude (tilt-induced loss, offset after recovery) up to this are ties, m.
+ALTITUDE_TOLERANCE = 1e-3
+#: Why: the rule as the report prints it, per kind of measure.
+TOLERANCE_RULES: dict[str, str] = {
+    "success_rate": (
+        "rates differing by less than the 95 % sampling uncertainty of a difference of two "
+        "proportions, 1.96·√(2 p̄(1 − p̄)/n) over the n draws, are ties: the draws cannot tell "
+        "them apart"
+    ),
+    "sweep": (
+        "first failures less than one grid step of the sweep apart are ties: the sweep cannot "
+        "resolve a smaller difference"
+    ),
+    "altitude": (
+        "altitude differences up to 1 mm are ties: 0.1 % of the 1 m step, the deadband of the "
+        "oscillation counts, and the size of the SMC's own chattering floor"
+    ),
+}
+#: The last fraction of a coupled run over which the offset after recovery is averaged.
+OFFSET_WINDOW = 0.2
+
+
 def _reach(entry: dict[str, Any] | None) -> float:
     """Distance from nominal of a first failure (inf when none within the sweep)."""
     return math.inf if entry is None else abs(entry["value"])
+
+
+def coupled_offsets(coupled: dict[str, Any]) -> dict[str, Any]:
+    """Add the offset left after recovery to every case of a coupled study (in place).
+
+    The peak loss says how far the vehicle sinks; the offset says where it ends up. Each case
+    entry gains ``offset_after_recovery`` (m, the mean of h − h_d over the last
+    :data:`OFFSET_WINDOW` of the run: negative below the set-point) and ``offset_drift`` (m,
+    how much the least-squares line through h − h_d changes over that window: a growing
+    offset is not a recovery). From the decimated series when kept, else from the final
+    error alone (drift then None).
+    """
+    for name, cases in coupled.items():
+        if name in ("cases", "attitude", "recovery_band", "duration") or not isinstance(
+                cases, dict):  # fmt: skip
+            continue
+        for entry in cases.values():
+            if not isinstance(entry, dict):
+                continue
+            t = entry.get("t")
+            error = entry.get("altitude_error")
+            if t and error and len(t) >= 3:
+                tt = np.asarray(t, dtype=float)
+                ee = np.asarray(error, dtype=float)
+                keep = tt >= tt[-1] - OFFSET_WINDOW * (tt[-1] - tt[0])
+                if np.count_nonzero(keep) >= 2 and np.all(np.isfinite(ee[keep])):
+                    slope = np.polyfit(tt[keep] - tt[keep][0], ee[keep], 1)[0]
+                    entry["offset_after_recovery"] = float(np.mean(ee[keep])) + 0.0
+                    entry["offset_drift"] = float(slope * (tt[keep][-1] - tt[keep][0])) + 0.0
+                    continue
+            final = entry.get("final_error")
+            entry["offset_after_recovery"] = None if final is None else -float(final) + 0.0
+            entry["offset_drift"] = None
+    return coupled
+
+
+def _grid_step(values: Any) -> float:
+    grid = np.unique(np.abs(np.asarray(values or [], dtype=float)))
+    steps = np.diff(grid)
+    steps = steps[steps > 0.0]
+    return float(np.min(steps)) if steps.size else 0.0
+
+
+def _outcome(mine: float, other: float, tolerance: float, higher_is_better: bool) -> str:
+    """SMC against one other controller on one measure: "better", "tie" or "worse". A
+    measure that could not be computed (NaN) loses to one that could."""
+    if math.isnan(mine) or math.isnan(other):
+        return "tie" if math.isnan(mine) and math.isnan(other) else (
+            "worse" if math.isnan(mine) else "better")  # fmt: skip
+    if mine == other or (math.isfinite(mine - other) and abs(mine - other) <= tolerance):
+        return "tie"
+    better = mine > other if higher_is_better else mine < other
+    return "better" if better else "worse"
+
+
+def _comparison_label(key: str) -> str:
+    """A measure of the verdict as the report names it ("sweep motor_lag reach" → "the first
+    failure along the motor-lag sweep")."""
+    if key == "success_rate":
+        return "the Monte-Carlo success rate"
+    words = key.split(" ")
+    if words[0] == "sweep":
+        side = {"below": " (below nominal)", "above": " (above nominal)"}.get(words[-1], "")
+        return f"the first failure along the {words[1].replace('_', '-')} sweep{side}"
+    if words[0] == "coupled":
+        rest = " ".join(words[1:])
+        for measure in ("tilt-induced altitude loss", "offset after recovery"):
+            if rest.endswith(measure):
+                case = rest[: -len(measure)].strip()
+                return f"the {measure} in the 6-DOF case {case}"
+    return key.replace("_", " ")
 
 
 def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
     """The computed verdict on "SMC is the most robust" from a campaign's data.
 
     SMC counts as the most robust when no other of the paper's three controllers beats it on
-    any measure (ties allowed) and it is strictly better on at least one: the claim compares the
-    paper's controllers, so baselines beyond the paper (the LQR) are not in it. Measures: the
-    Monte-Carlo success rate; each sweep's first-failure distance from nominal (both sides for
-    the mass); the 6-DOF tilt-induced altitude loss of each case (loss minus the controller's
-    level-hover loss).
+    any measure by more than that measure's tolerance (:data:`TOLERANCE_RULES`: differences
+    within it are ties, not wins) and it is strictly better than both on at least one: the
+    claim compares the paper's controllers, so baselines beyond the paper (the LQR) are not in
+    it. Measures: the Monte-Carlo success rate; each sweep's first-failure distance from
+    nominal (both sides for the mass); for each 6-DOF case the tilt-induced altitude loss
+    (loss minus the controller's level-hover loss) and the size of the offset left after
+    recovery (:func:`coupled_offsets`).
     """
     summary = data["summary"]
     names = [n for n in PAPER_CONTROLLERS if n in summary]
     comparisons: dict[str, Any] = {}
     rates = {n: summary[n]["success_rate"] for n in names}
-    comparisons["success_rate"] = {"values": rates, "higher_is_better": True}
+    samples = int(data.get("samples") or 0)
+    comparisons["success_rate"] = {"values": rates, "higher_is_better": True,
+                                   "unit": "fraction of draws", "kind": "success_rate",
+                                   "samples": samples}  # fmt: skip
     for sweep in data.get("sweeps", {}):
         table = data["sweeps"][sweep]
         keys = (
@@ -269,33 +372,57 @@ def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
         for key in keys:
             label = f"sweep {sweep} {key.replace('first_failure', '').strip('_') or 'reach'}"
             values = {n: _reach(table[n][key]) for n in names if n in table}
-            comparisons[label.strip()] = {"values": values, "higher_is_better": True}
+            comparisons[label.strip()] = {
+                "values": values, "higher_is_better": True, "kind": "sweep",
+                "unit": table.get("unit") or "relative", "tolerance": _grid_step(
+                    table.get("values")),
+            }  # fmt: skip
     coupled = data.get("coupled", {})
+    if coupled:
+        coupled_offsets(coupled)
     for case in coupled.get("cases", {}):
         if case == "level":
             continue
         values = {n: coupled[n][case]["tilt_induced_loss"] for n in names if n in coupled}
         comparisons[f"coupled {case} tilt-induced altitude loss"] = {
-            "values": values,
-            "higher_is_better": False,
-        }
+            "values": values, "higher_is_better": False, "kind": "altitude", "unit": "m",
+            "tolerance": ALTITUDE_TOLERANCE,
+        }  # fmt: skip
+        offsets = {n: coupled[n][case].get("offset_after_recovery") for n in names
+                   if n in coupled}  # fmt: skip
+        if all(v is not None for v in offsets.values()):
+            comparisons[f"coupled {case} offset after recovery"] = {
+                "values": {n: abs(v) for n, v in offsets.items()}, "higher_is_better": False,
+                "kind": "altitude", "unit": "m", "tolerance": ALTITUDE_TOLERANCE,
+            }  # fmt: skip
 
-    smc_not_worse, smc_better = {}, {}
+    smc_not_worse, smc_better, smc_ties = {}, {}, {}
     for label, item in comparisons.items():
         values = item["values"]
         if "smc" not in values or len(values) < 2:
             continue
         sign = 1.0 if item["higher_is_better"] else -1.0
-        others = [sign * v for n, v in values.items() if n != "smc"]
-        mine = sign * values["smc"]
-        item["smc_not_worse"] = bool(mine >= max(others))
-        item["smc_strictly_best"] = bool(mine > max(others))
-        best = max(values, key=lambda n: sign * values[n])
-        item["best"] = best
+        outcomes = {}
+        for other, value in values.items():
+            if other == "smc":
+                continue
+            tolerance = item.get("tolerance", 0.0)
+            if item["kind"] == "success_rate":
+                mean = 0.5 * (values["smc"] + value)
+                tolerance = (1.96 * math.sqrt(2.0 * mean * (1.0 - mean) / samples)
+                             if samples else 0.0)  # fmt: skip
+            outcomes[other] = _outcome(values["smc"], value, tolerance, item["higher_is_better"])
+            item.setdefault("tolerances", {})[other] = tolerance
+        item["outcome"] = outcomes
+        item["smc_not_worse"] = all(o != "worse" for o in outcomes.values())
+        item["smc_strictly_best"] = all(o == "better" for o in outcomes.values())
+        item["best"] = max(values, key=lambda n: sign * values[n])
         smc_not_worse[label] = item["smc_not_worse"]
         smc_better[label] = item["smc_strictly_best"]
+        smc_ties[label] = item["smc_not_worse"] and not item["smc_strictly_best"]
+    for label, item in comparisons.items():
+        item["label"] = _comparison_label(label)
     verdict = bool(smc_not_worse) and all(smc_not_worse.values()) and any(smc_better.values())
-    beaten_on = [label for label, ok in smc_not_worse.items() if not ok]
     cost = {
         n: {
             "control_total_variation_median": summary[n]["control_total_variation"]["median"],
@@ -307,12 +434,18 @@ def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
     }
     return {
         "smc_most_robust": verdict,
-        "smc_beaten_on": beaten_on,
+        "smc_beaten_on": [label for label, ok in smc_not_worse.items() if not ok],
+        "smc_ties_on": [label for label, tie in smc_ties.items() if tie],
+        "smc_strictly_best_on": [label for label, best in smc_better.items() if best],
         "comparisons": _jsonable(comparisons),
         "cost": cost,
-        "rule": "SMC is the most robust when no controller beats it on any measure (ties "
-        "allowed) and it is strictly best on at least one; measures: Monte-Carlo success "
-        "rate, every sweep's first-failure distance from nominal, 6-DOF altitude loss",
+        "tolerance_rules": dict(TOLERANCE_RULES),
+        "labels": {key: item["label"] for key, item in comparisons.items()},
+        "rule": "SMC is the most robust when neither other controller of the paper beats it on "
+        "any measure by more than the measure's tolerance (differences within it are ties) "
+        "and it is better than both on at least one; measures: Monte-Carlo success rate, "
+        "every sweep's first-failure distance from nominal, and for each 6-DOF case the "
+        "tilt-induced altitude loss and the offset left after recovery",
     }
 
 
