@@ -1125,6 +1125,7 @@ def template_context(results: Mapping[str, Any]) -> dict[str, Any]:
     ``trapezoid.height``, ``.rate``, ``.hold``, ``.t_start``, ``.duration``), ``defs`` (the
     metrics' definitions: windows, deadbands) and ``limited`` (the runs with thrust limits).
     """
+
     def mapping(value: Any) -> Mapping[str, Any]:
         return value if isinstance(value, Mapping) else {}
 

@@ -17,6 +17,7 @@ import concurrent.futures
 import math
 import multiprocessing
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable
@@ -28,23 +29,28 @@ import numpy as np
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.figures.study_figures import (
     FIGURE_MANIFEST,
+    LIMITED_MANIFEST,
     ROBUSTNESS_FIGURE_TITLES,
+    SCORECARD_FIGURE,
     SUPPLEMENTARY_FIGURES,
     FigureSpec,
     controller_figures,
     plan_figures,
 )
 from quadanalysis.figures.style import figure_bytes
+from quadanalysis.paper import prose_number
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
 from quadanalysis.settings import Settings
 from quadanalysis.simulate import dumps_strict
 from quadanalysis.study import ROBUSTNESS_HIDDEN_KEYS, RUN_SCENARIOS, Study, error_text, run_study
+from quadanalysis.verdicts import PART_RULES, VERDICT_RULES, VERDICTS
 
 __all__ = [
     "ReportError",
     "PDFBackendError",
     "FigureSpec",
     "FIGURE_MANIFEST",
+    "LIMITED_MANIFEST",
     "SUPPLEMENTARY_FIGURES",
     "TABLE_MANIFEST",
     "PDF_INSTALL_ADVICE",
@@ -57,6 +63,7 @@ __all__ = [
     "collect",
     "draw_figures",
     "results_data",
+    "metrics_csv",
     "render_html",
     "render_pdf",
     "build_report",
@@ -100,7 +107,7 @@ METRIC_COLUMNS: dict[str, dict[str, tuple[str, str]]] = {
         "rise_time": ("rise time 10–90 %", "s"),
         "settling_time": ("settling time (2 %)", "s"),
         "overshoot_pct": ("overshoot", "%"),
-        "steady_state_error": ("steady-state error", "m"),
+        "final_error": ("final error h − h_d", "m"),
         "iae": ("IAE", "m·s"),
         "ise": ("ISE", "m²·s"),
         "peak_thrust": ("peak U1", "N"),
@@ -108,8 +115,9 @@ METRIC_COLUMNS: dict[str, dict[str, tuple[str, str]]] = {
     },
     "tracking": {
         "rmse": ("RMS error", "m"),
-        "max_abs_error": ("max |error|", "m"),
+        "max_abs_error": ("max |h − h_d|", "m"),
         "lag": ("lag", "s"),
+        "final_error": ("final error h − h_d", "m"),
         "iae": ("IAE", "m·s"),
         "ise": ("ISE", "m²·s"),
         "peak_thrust": ("peak U1", "N"),
@@ -119,8 +127,8 @@ METRIC_COLUMNS: dict[str, dict[str, tuple[str, str]]] = {
 
 #: The figures of merit quoted under each paper figure ("what we measured").
 MEASURED_KEYS: dict[str, tuple[str, ...]] = {
-    "step": ("rise_time", "settling_time", "overshoot_pct", "steady_state_error", "peak_thrust"),
-    "tracking": ("rmse", "max_abs_error", "lag", "peak_thrust"),
+    "step": ("rise_time", "settling_time", "overshoot_pct", "final_error", "peak_thrust"),
+    "tracking": ("rmse", "max_abs_error", "lag", "final_error", "peak_thrust"),
 }
 
 FIGURE_FILE_KINDS: tuple[str, ...] = ("svg", "png")
@@ -252,6 +260,7 @@ class _FigureRendering:
         self.executor = executor
         self.entries: dict[str, Any] = {}
         self.images: dict[str, dict[str, bytes]] = {}
+        self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
 
     def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
@@ -276,6 +285,12 @@ class _FigureRendering:
                 entry.update(status="failed", error=error_text(error))
                 continue
             entry["files"] = {kind: f"figures/{planned.key}.{kind}" for kind in FIGURE_FILE_KINDS}
+            if planned.table is not None:
+                try:
+                    self.tables[planned.key] = planned.table()
+                    entry["files"]["csv"] = f"figures/{planned.key}.csv"
+                except Exception as error:  # the figure stands without its data file
+                    entry["notes"].append(f"Its data file could not be written: {error}")
 
     def finish(self, order: list[str]) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
         for key, future in self.pending.items():
@@ -284,6 +299,9 @@ class _FigureRendering:
             except Exception as error:
                 self.entries[key].update(status="failed", error=error_text(error), files={})
         self.pending.clear()
+        for key, table in self.tables.items():
+            if key in self.images:
+                self.images[key]["csv"] = table
         entries = {key: self.entries[key] for key in order}
         return entries, {key: self.images[key] for key in sorted(self.images)}
 
@@ -305,7 +323,8 @@ def draw_figures(
         Figure key → label, caption, status, error, notes, files (``results.json``
         ``figures``), in order of appearance.
     images : dict
-        Figure key → ``{"svg": bytes, "png": bytes}`` for every figure drawn.
+        Figure key → ``{"svg": bytes, "png": bytes}`` for every figure drawn, with
+        ``"csv"`` (the plotted series) for the figures of runs.
     """
     rendering = _FigureRendering(executor)
     planned = plan_figures(study)
@@ -331,6 +350,65 @@ def results_data(study: Study, figure_entries: dict[str, Any]) -> dict[str, Any]
         key for key, entry in figure_entries.items() if entry["status"] != "ok"
     )
     return data
+
+
+def metrics_csv(results: dict[str, Any]) -> bytes:
+    """``metrics.csv``: one row per run of the scenarios (paper settings, then with thrust
+    limits), the metrics and the physical limits as columns, units in the headers.
+
+    Parameters
+    ----------
+    results : dict
+        ``results.json`` (:func:`results_data`).
+
+    Returns
+    -------
+    bytes
+        UTF-8 CSV; empty cells where a value is undefined (NaN, null) or a run failed.
+    """
+    rows: list[tuple[str, str, str, dict[str, Any]]] = []
+    for setting, scenarios in (
+        ("paper (no thrust limits)", results.get("scenarios") or {}),
+        ("0 <= U1 <= U1_max", ((results.get("limited") or {}).get("scenarios") or {})),
+    ):
+        for scenario, group in scenarios.items():
+            for name, entry in group.items():
+                rows.append((setting, scenario, name, entry))
+    metric_keys = sorted({k for *_, e in rows for k in (e.get("metrics") or {})})
+    limit_keys = sorted({k for *_, e in rows for k in (e.get("physical_limits") or {})})
+    units = {**{k: v[1] for kind in METRIC_COLUMNS.values() for k, v in kind.items()},
+             **_LIMIT_UNITS}  # fmt: skip
+    header = ["setting", "scenario", "controller", "status", "diverged"]
+    header += [f"{k} ({units[k]})" if units.get(k) else k for k in metric_keys]
+    header += [f"{k} ({units[k]})" if units.get(k) else k for k in limit_keys]
+    lines = [",".join(header)]
+    for setting, scenario, name, entry in rows:
+        metrics = entry.get("metrics") or {}
+        limits = entry.get("physical_limits") or {}
+        cells = [setting, scenario, name, str(entry.get("status")), _cell(entry.get("diverged"))]
+        cells += [_cell(metrics.get(k)) for k in metric_keys]
+        cells += [_cell(limits.get(k)) for k in limit_keys]
+        lines.append(",".join(cells))
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+_LIMIT_UNITS = {
+    "min_u1": "N", "max_u1": "N", "u1_max": "N", "time_below_zero": "s",
+    "time_above_u1_max": "s", "time_negative_rotor_speed_squared": "s",
+    "min_rotor_speed_squared": "rad^2/s^2", "duration": "s", "settling_time": "s",
+    "rise_time": "s", "final_error_window_start": "s", "final_error_window_end": "s",
+    "final_error_drift": "m", "rmse_after_lag": "m", "peak": "m", "peak_time": "s",
+}  # fmt: skip
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return format(value, ".10g") if math.isfinite(value) else ""
+    return str(value)
 
 
 def _start_pool() -> concurrent.futures.Executor | None:
@@ -416,7 +494,62 @@ def _environment():
     env.tests["finite"] = _finite
     env.filters["plain"] = _plain_name
     env.filters["value_text"] = value_text
+    env.filters["prose_math"] = prose_math
+    env.filters["percent"] = lambda v: (
+        prose_number(100.0 * v) + " %" if _finite(v) else format_number(v)
+    )
+    env.filters["prose"] = prose_number
+    env.filters["sentence"] = lambda v: str(v)[:1].upper() + str(v)[1:]
+    env.filters["strip_prefix"] = _strip_prefix
+    env.filters["lookup"] = lambda keys, mapping: [mapping.get(k, k) for k in keys or []]
     return env
+
+
+_ASCII_MATH = (
+    (re.compile(r"\bw -> inf\b"), "ω → ∞"),
+    (re.compile(r"-> ?inf\b"), "→ ∞"),
+    (re.compile(r"->"), "→"),
+    (re.compile(r"<="), "≤"),
+    (re.compile(r">="), "≥"),
+    (re.compile(r"!="), "≠"),
+    (re.compile(r"(?<![\w.])-(?=\d)"), "−"),
+    (re.compile(r"(?<=\d) deg\b"), "°"),
+    (re.compile(r"\bdt = "), "Δt = "),
+    (re.compile(r"\bx'Px\b"), "xᵀPx"),
+    (re.compile(r" - "), " − "),
+    (re.compile(r"V' "), "V̇ "),
+    (re.compile(r"\beta\b"), "η"),
+    (re.compile(r"\^2\b"), "²"),
+    (re.compile(r"\bdU1\b"), "δU1"),
+)
+
+
+def prose_math(text: Any) -> str:
+    """Text from the analyses as a reader should see it: ASCII mathematics (``w -> inf``,
+    ``<=``, ``-180 deg``, ``dt``) in the report's Unicode (``ω → ∞``, ``≤``, ``−180°``, ``Δt``).
+
+    Parameters
+    ----------
+    text : str or any
+        Non-strings pass through :func:`format_number`.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(text, str):
+        return format_number(text)
+    for pattern, replacement in _ASCII_MATH:
+        text = pattern.sub(replacement, text)
+    return text
+
+
+def _strip_prefix(text: Any, prefix: Any) -> str:
+    """``text`` without a leading ``prefix`` (and the ": " after it)."""
+    text, prefix = str(text), str(prefix)
+    if prefix and text.lower().startswith(prefix.lower()):
+        text = text[len(prefix) :].lstrip(" :,")
+    return text
 
 
 def _finite(value: Any) -> bool:
@@ -455,6 +588,16 @@ def render_html(results: dict[str, Any], figures: dict[str, dict[str, bytes]]) -
         {"key": s.key, "label": s.label, "caption": s.caption, "scenario": s.scenario}
         for s in (*SUPPLEMENTARY_FIGURES, *controller_figures())
     ]
+    limited = [
+        {"key": s.key, "label": s.label, "caption": s.caption, "scenario": s.scenario,
+         "controller": s.controller}
+        for s in LIMITED_MANIFEST
+    ]  # fmt: skip
+    figure_files = [
+        (key, entry["label"], entry["files"]["csv"])
+        for key, entry in results["figures"].items()
+        if entry.get("status") == "ok" and "csv" in entry.get("files", {}) and key in figures
+    ]
     stability_keys = [k for k in results["figures"] if k.startswith("stability-")]
     robustness_keys = [k for k in results["figures"] if k.startswith("robustness-")]
     template = env.get_template("report.html.j2")
@@ -463,6 +606,16 @@ def render_html(results: dict[str, Any], figures: dict[str, dict[str, bytes]]) -
         images=images,
         manifest=manifest,
         supplementary=supplementary,
+        limited_manifest=limited,
+        scorecard_figure={
+            "key": SCORECARD_FIGURE.key,
+            "label": SCORECARD_FIGURE.label,
+            "caption": SCORECARD_FIGURE.caption,
+        },
+        verdicts=VERDICTS,
+        verdict_rules=VERDICT_RULES,
+        part_rules=PART_RULES,
+        figure_files=figure_files,
         stability_keys=stability_keys,
         robustness_keys=robustness_keys,
         tables=TABLE_MANIFEST,
@@ -593,8 +746,8 @@ def build_report(
         From :func:`quadanalysis.settings.load_settings`.
     out_dir : path-like
         Output directory (created). Written there: ``report.html`` (if "html" in
-        ``formats``), ``report.pdf`` (if "pdf"), ``results.json`` and ``figures/*.svg|png``
-        always.
+        ``formats``), ``report.pdf`` (if "pdf"), ``results.json``, ``metrics.csv``,
+        ``figures/*.svg|png`` and the plotted series ``figures/*.csv`` always.
     formats : iterable of {"html", "pdf"}
     progress : callable(str) or None
         Called with a step name before each step that takes more than a moment.
@@ -644,12 +797,16 @@ def build_report(
     try:
         files: list[str] = []
         for key in sorted(figures):
-            for kind in FIGURE_FILE_KINDS:
+            for kind in (*FIGURE_FILE_KINDS, "csv"):
+                if kind not in figures[key]:
+                    continue
                 name = f"figures/{key}.{kind}"
                 _write(staging / name, figures[key][kind])
                 files.append(name)
         _write(staging / "results.json", (dumps_strict(results) + "\n").encode("utf-8"))
         files.append("results.json")
+        _write(staging / "metrics.csv", metrics_csv(results))
+        files.append("metrics.csv")
         if pdf_bytes is not None:
             _write(staging / "report.pdf", pdf_bytes)
             files.append("report.pdf")
@@ -662,7 +819,7 @@ def build_report(
             stale = [
                 f"figures/{p.name}"
                 for p in sorted(old_figures.iterdir())
-                if p.suffix in (".svg", ".png") and f"figures/{p.name}" not in files
+                if p.suffix in (".svg", ".png", ".csv") and f"figures/{p.name}" not in files
             ]
         if pdf_error is not None:
             stale.append("report.pdf")

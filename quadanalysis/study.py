@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS, REGISTRY
+from quadanalysis.metrics import response_metrics
 from quadanalysis.paper import (
     CORNER_WINDOW,
     OSCILLATION_BAND,
@@ -35,7 +36,6 @@ from quadanalysis.paper import (
     extra_metrics,
     verdict_counts,
 )
-from quadanalysis.metrics import response_metrics
 from quadanalysis.params import PARAMETER_SOURCES, PARAMETER_UNITS, QuadParams
 from quadanalysis.physical_limits import physical_limits
 from quadanalysis.provenance import provenance
@@ -235,6 +235,11 @@ class Study:
     def result(self, scenario: str, controller: str) -> SimulationResult | None:
         """The run of ``controller`` on ``scenario`` (None if it failed)."""
         return self.runs[scenario][controller].result
+
+    @property
+    def limited_practical(self) -> dict[str, Any] | None:
+        """The practical SMC variant among the limited runs (:func:`practical_smc`)."""
+        return practical_smc(self.settings) if self.limited else None
 
     def limited_result(self, scenario: str, name: str) -> SimulationResult | None:
         """The run of ``name`` on ``scenario`` with thrust limits (None if absent or failed)."""
@@ -580,6 +585,11 @@ def run_study(
             part: executor.submit(robustness_part_job, settings, part) for part in CAMPAIGN_PARTS
         }
 
+    # the sensitivity variants queue on the workers behind the campaign (or run here, last)
+    from quadanalysis.sensitivity import run_variants, sensitivity_table
+
+    variant_parts = run_variants(settings, executor.submit if executor is not None else None)
+
     say("provenance")
     origin = provenance(settings)
     parameters = part("parameters", lambda: _parameters(settings), {})
@@ -666,8 +676,16 @@ def run_study(
 
     study = Study(**{**study.__dict__, "robustness": robustness})
     say("claims")
-    claims = part("claims", lambda: _claims(study._data()))
-    return Study(**{**study.__dict__, "claims": claims})
+    data = study._data()
+    claims = part("claims", lambda: _claims(data))
+    say("sensitivity of the verdicts")
+    sensitivity = part(
+        "sensitivity",
+        lambda: sensitivity_table(
+            settings, data, claims or [], {label: get() for label, get in variant_parts.items()}
+        ),
+    )
+    return Study(**{**study.__dict__, "claims": claims, "sensitivity": sensitivity})
 
 
 def _claims(data: dict[str, Any]) -> list[dict[str, Any]]:

@@ -1,22 +1,26 @@
-"""The paper's Figures 3-9 (and per-scenario overlays) drawn from simulation results.
+"""The paper's Figures 3-9, their thrust-limited companions, the per-scenario overlays and the
+scorecard overlay, drawn from simulation results.
 
 Plotting only: every function takes :class:`~quadanalysis.simulate.SimulationResult` objects
 and returns a :class:`matplotlib.figure.Figure` (no ``pyplot``). Conventions (DESIGN.md
-section 3): the model's z axis points down; every plot shows the altitude h = −z upward and
-the climb rate −ż, and says so on the axis.
+section 3): the model's z axis points down; every plot shows the altitude h = −z upward, the
+climb rate −ż and the tracking error h − h_d, and says so on the axis.
 
-A diverged run is drawn up to its divergence time (the engine records NaN afterwards), with a
-red dashed line and a red "DIVERGED at t = … s" note on every panel, never as if it were fine.
-An MPC run with solver failures carries a red note with their count. A thrust signal that
-chatters (the SMC with ``sgn`` switches at the 1 kHz sample rate) is drawn as its 50 ms
-moving average with the min-max envelope over the same windows shaded, and
-:func:`chatter_note` returns the sentence that says so for the caption.
+Each controller keeps its registry colour in every figure; nothing else uses those colours.
+Legends sit above the panels, never on the data. A diverged run is drawn up to its divergence
+time (the engine records NaN afterwards), with a dashed line and a "DIVERGED at t = … s" note,
+never as if it were fine. A run that asks the rotors for a thrust outside 0 ≤ U1 ≤ U1_max
+(:mod:`quadanalysis.physical_limits`) has the limits drawn in its thrust panel and the
+excursion named in the panel's title. A thrust that chatters (the SMC with ``sgn`` switches at
+the 1 kHz sample rate) is drawn as its 50 ms moving average with the min-max envelope over the
+same windows shaded beneath the other traces, and :func:`chatter_note` returns the sentence
+that says so for the caption. The series drawn are those of
+:mod:`quadanalysis.figures.figure_data` (also written as CSV).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -24,7 +28,20 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from quadanalysis.controllers.registry import REGISTRY
-from quadanalysis.figures.style import new_figure, style_context
+from quadanalysis.figures.figure_data import (
+    CHATTER_WINDOW,
+    open_loop_series,
+    run_series,
+)
+from quadanalysis.figures.style import (
+    FIGURE_WIDTH,
+    NEUTRAL_COLOURS,
+    STATUS_COLOUR,
+    figure_legend,
+    new_figure,
+    style_context,
+)
+from quadanalysis.paper import prose_number
 from quadanalysis.run_metrics import is_chattering
 
 __all__ = [
@@ -38,10 +55,13 @@ __all__ = [
     "CHATTER_WINDOW",
     "is_chattering",
     "chatter_note",
+    "limits_note",
+    "transient_view",
     "figure3",
     "step_figure",
     "tracking_figure",
     "overlay_figure",
+    "scorecard_figure",
 ]
 
 #: One colour per controller in every figure, from the registry.
@@ -53,22 +73,10 @@ ERROR_LABEL = "tracking error h − h_d (m)"
 THRUST_LABEL = "thrust U1 (N)"
 TIME_LABEL = "time t (s)"
 REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.0}
-DIVERGED_COLOR = "#c00000"
-
-#: Window of the moving average / envelope used for chattering thrust, s.
-CHATTER_WINDOW = 0.05
-#: Direction reversals of U1 per second above which the thrust counts as chattering.
-#: Points per curve kept for plotting (smooth signals are decimated to about this many).
-_MAX_POINTS = 2500
-
-
-def _stride(n: int) -> int:
-    return max(1, math.ceil(n / _MAX_POINTS))
-
-
-def _decimated(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    step = _stride(t.size)
-    return t[::step], y[::step]
+DIVERGED_COLOR = STATUS_COLOUR
+#: Line style of a second run of the same controller (the practical SMC variant).
+VARIANT_STYLE = {"linestyle": (0, (5, 2))}
+_LIMIT_STYLE = {"color": "0.25", "linestyle": "-.", "linewidth": 0.9}
 
 
 def chatter_note(result: Any) -> str | None:
@@ -93,38 +101,71 @@ def chatter_note(result: Any) -> str | None:
     )
 
 
-def _envelope(t: np.ndarray, u: np.ndarray, record_step: float):
-    window = max(1, round(CHATTER_WINDOW / record_step))
-    n_blocks = u.size // window
-    if n_blocks < 2:
-        return t, u, u, u
-    blocks = u[: n_blocks * window].reshape(n_blocks, window)
-    times = t[: n_blocks * window].reshape(n_blocks, window).mean(axis=1)
-    with np.errstate(all="ignore"):
-        valid = np.isfinite(blocks).all(axis=1)
-        low = np.where(valid, blocks.min(axis=1), np.nan)
-        high = np.where(valid, blocks.max(axis=1), np.nan)
-        mean = np.where(valid, blocks.mean(axis=1), np.nan)
-    return times, low, high, mean
+def limits_note(limits: Mapping[str, Any] | None, label: str) -> str | None:
+    """The caption sentence of a run that leaves 0 ≤ U1 ≤ U1_max (None when it does not).
+
+    Parameters
+    ----------
+    limits : mapping or None
+        :func:`quadanalysis.physical_limits.physical_limits` of the run.
+    label : str
+        The run as printed ("SMC").
+    """
+    if not limits or limits.get("within_limits", True):
+        return None
+    pieces = []
+    if limits["time_below_zero"] > 0.0:
+        pieces.append(
+            f"negative thrust (down to {prose_number(limits['min_u1'])} N) for "
+            f"{prose_number(limits['time_below_zero'])} s"
+        )
+    if limits["time_above_u1_max"] > 0.0:
+        pieces.append(
+            f"more than U1_max = {prose_number(limits['u1_max'])} N (up to "
+            f"{prose_number(limits['max_u1'])} N) for {prose_number(limits['time_above_u1_max'])}"
+            " s"
+        )
+    negative = limits["time_negative_rotor_speed_squared"]
+    if negative > 0.0 and not limits["time_below_zero"] > 0.0:
+        pieces.append(f"a negative squared rotor speed for {prose_number(negative)} s")
+    return (
+        f"Beyond physical limits: the {label} run asks the rotors for "
+        + " and ".join(pieces)
+        + f" of its {prose_number(limits['duration'])} s; fixed-pitch rotors give "
+        "0 ≤ U1 ≤ U1_max."
+    )
 
 
-def _plot_thrust(ax: Axes, result: Any, color: str, label: str) -> None:
-    t = np.asarray(result.t, dtype=float)
-    u1 = np.asarray(result.u1, dtype=float)
-    if is_chattering(result):
-        times, low, high, mean = _envelope(t, u1, float(result.record_step))
-        ax.fill_between(times, low, high, color=color, alpha=0.22, linewidth=0.0,
-                        label=f"{label} min–max per {CHATTER_WINDOW * 1000:.0f} ms")  # fmt: skip
-        ax.plot(times, mean, color=color, linewidth=1.2,
-                label=f"{label} {CHATTER_WINDOW * 1000:.0f} ms mean")  # fmt: skip
-    else:
-        tt, uu = _decimated(t, u1)
-        ax.plot(tt, uu, color=color, linewidth=1.1, drawstyle="steps-post", label=label)
+def _limits_flag(limits: Mapping[str, Any] | None) -> str | None:
+    """The short flag in a thrust panel's title."""
+    if not limits or limits.get("within_limits", True):
+        return None
+    parts = []
+    if limits["time_below_zero"] > 0.0:
+        parts.append(f"U1 < 0 for {prose_number(limits['time_below_zero'])} s")
+    if limits["time_above_u1_max"] > 0.0:
+        parts.append(f"U1 > U1_max for {prose_number(limits['time_above_u1_max'])} s")
+    if not parts:
+        parts.append("Ω² < 0")
+    return "beyond the rotors' limits: " + ", ".join(parts)
 
 
-def _hover_line(ax: Axes, result: Any) -> None:
-    ax.axhline(result.params.hover_thrust, color="0.35", linestyle=":", linewidth=1.0,
-               label=f"hover m g = {result.params.hover_thrust:.3g} N")  # fmt: skip
+def transient_view(settling_times: Sequence[float | None], duration: float) -> tuple[float, float]:
+    """The time window of a step plot fitted to its transient: from 0 to 1.5 times the longest
+    settling time (at least 2 s, at most the run), rounded up to a whole second.
+
+    Parameters
+    ----------
+    settling_times : sequence of float or None
+        s; None or NaN (a run that never settles) gives the whole run.
+    duration : float
+        s.
+    """
+    values = [float(t) for t in settling_times if t is not None]
+    if not values or not all(np.isfinite(values)):
+        return (0.0, float(duration))
+    end = float(np.ceil(max(2.0, 1.5 * max(values))))
+    return (0.0, min(float(duration), end))
 
 
 def _mark_divergence(axes: list[Axes], result: Any, label: str = "", slot: int = 0) -> bool:
@@ -152,12 +193,16 @@ def _mark_solver_failures(ax: Axes, result: Any, label: str = "") -> None:
                 bbox={"facecolor": "white", "edgecolor": DIVERGED_COLOR})  # fmt: skip
 
 
-def _title(number: int | None, text: str) -> str:
+def _title(number: int | str | None, text: str) -> str:
     return f"Fig. {number} (reproduction): {text}" if number is not None else text
 
 
 def _controller_label(result: Any) -> str:
     return CONTROLLER_LABELS.get(result.controller, str(result.controller))
+
+
+def _colour(name: str) -> str:
+    return CONTROLLER_COLORS.get(name, NEUTRAL_COLOURS[-1])
 
 
 def figure3(open_loop_runs: Mapping[str, Any]) -> Figure:
@@ -172,23 +217,23 @@ def figure3(open_loop_runs: Mapping[str, Any]) -> Figure:
     -------
     matplotlib.figure.Figure
         Two axes: (a) displacement as altitude h = −z, (b) velocity as climb rate −ż; one line
-        per run.
+        per run, in colours no controller uses.
     """
     with style_context():
-        fig = new_figure(7.0, 3.4)
+        fig = new_figure(FIGURE_WIDTH, 3.5)
         ax_h, ax_v = fig.subplots(1, 2)
         for index, (label, result) in enumerate(open_loop_runs.items()):
-            color = f"C{index}"
-            t = np.asarray(result.t, dtype=float)
-            ax_h.plot(*_decimated(t, np.asarray(result.altitude)), color=color, label=label)
-            ax_v.plot(*_decimated(t, -np.asarray(result.z_dot)), color=color, label=label)
+            color = NEUTRAL_COLOURS[index % len(NEUTRAL_COLOURS)]
+            series = open_loop_series(result)
+            ax_h.plot(series["t"], series["h"], color=color, label=label)
+            ax_v.plot(series["t"], series["climb"], color=color, label=label)
             if bool(np.any(result.diverged)):
                 t_div = float(np.nanmin(np.atleast_1d(result.divergence_time)))
                 for ax in (ax_h, ax_v):
                     ax.axvline(t_div, color=DIVERGED_COLOR, linestyle="--", linewidth=1.0)
                 ax_h.text(
                     0.03, 0.05 + 0.09 * index, f"{label}: DIVERGED at t = {t_div:.3g} s",
-                    transform=ax_h.transAxes, color=DIVERGED_COLOR, fontsize=7.5,
+                    transform=ax_h.transAxes, color=DIVERGED_COLOR, fontsize=8,
                     fontweight="bold", ha="left", va="bottom",
                 )  # fmt: skip
         ax_h.set_title("(a) Displacement")
@@ -197,80 +242,201 @@ def figure3(open_loop_runs: Mapping[str, Any]) -> Figure:
         ax_v.set_ylabel(CLIMB_RATE_LABEL)
         for ax in (ax_h, ax_v):
             ax.set_xlabel(TIME_LABEL)
-        ax_v.legend(loc="upper left")
+        figure_legend(fig, ncols=3)
         fig.suptitle(_title(3, "open loop, constant thrust U1"), fontsize=10)
     return fig
 
 
-def _altitude_panel(ax: Axes, result: Any, color: str, label: str, reference: bool) -> None:
-    t = np.asarray(result.t, dtype=float)
-    if reference:
-        ax.plot(*_decimated(t, np.asarray(result.altitude_ref)), label="reference h_d",
-                **REFERENCE_STYLE)  # fmt: skip
-    ax.plot(*_decimated(t, np.asarray(result.altitude)), color=color, label=label)
-    ax.set_ylabel(ALTITUDE_LABEL)
+def _plot_thrust(ax: Axes, series: Mapping[str, Any], color: str, label: str,
+                 style: Mapping[str, Any] | None = None) -> None:  # fmt: skip
+    style = dict(style or {})
+    if series["chattering"]:
+        # the envelope goes beneath every line so that it hides none of them
+        ax.fill_between(series["u1_times"], series["u1_min"], series["u1_max"], color=color,
+                        alpha=0.18, linewidth=0.0, zorder=1,
+                        label=f"{label} min–max per {CHATTER_WINDOW * 1000:.0f} ms")  # fmt: skip
+        ax.plot(series["u1_times"], series["u1_mean"], color=color, linewidth=1.2, zorder=3,
+                label=f"{label} {CHATTER_WINDOW * 1000:.0f} ms mean", **style)  # fmt: skip
+    else:
+        ax.plot(series["t"], series["u1"], color=color, linewidth=1.1, drawstyle="steps-post",
+                zorder=3, label=label, **style)  # fmt: skip
 
 
-def _error_panel(ax: Axes, result: Any, color: str, label: str) -> None:
-    t = np.asarray(result.t, dtype=float)
-    error = np.asarray(result.altitude) - np.asarray(result.altitude_ref)
-    ax.plot(*_decimated(t, error), color=color, label=label, linewidth=1.1)
-    ax.axhline(0.0, color="0.3", linewidth=0.7)
-    ax.set_ylabel(ERROR_LABEL)
+def _hover_line(ax: Axes, result: Any) -> None:
+    ax.axhline(result.params.hover_thrust, color="0.35", linestyle=":", linewidth=1.0,
+               zorder=2, label=f"hover m g = {result.params.hover_thrust:.3g} N")  # fmt: skip
 
 
-def _response_figure(result: Any, number: int | None, with_error: bool, what: str) -> Figure:
-    name = _controller_label(result)
-    color = CONTROLLER_COLORS.get(result.controller, "C0")
+def _limit_lines(ax: Axes, u1_max: float) -> None:
+    ax.axhline(0.0, zorder=2, **_LIMIT_STYLE)
+    ax.axhline(u1_max, zorder=2, label=f"rotor limits 0 and U1_max = {u1_max:.3g} N",
+               **_LIMIT_STYLE)  # fmt: skip
+
+
+def _response_figure(
+    result: Any,
+    number: int | str | None,
+    with_error: bool,
+    what: str,
+    *,
+    view: tuple[float, float] | None,
+    limits: Mapping[str, Any] | None,
+    extra: Sequence[tuple[Any, str]],
+    title: str | None,
+    show_limits: bool,
+    name: str | None = None,
+) -> Figure:
+    name = name or _controller_label(result)
+    color = _colour(result.controller)
+    runs = [(result, name, None)] + [(r, label, VARIANT_STYLE) for r, label in extra]
     with style_context():
-        fig = new_figure(7.0, 6.2 if with_error else 4.8)
+        fig = new_figure(FIGURE_WIDTH, 6.6 if with_error else 5.2)
         axes = list(fig.subplots(3 if with_error else 2, 1, sharex=True))
-        _altitude_panel(axes[0], result, color, f"{name} altitude h", reference=True)
+        axes[0].plot(*_pair(run_series(result, with_error), "h_d"), label="reference h_d",
+                     zorder=4, **REFERENCE_STYLE)  # fmt: skip
+        for run, label, style in runs:
+            series = run_series(run, with_error)
+            axes[0].plot(series["t"], series["h"], color=color, zorder=3,
+                         label=f"{label} altitude h", **(style or {}))  # fmt: skip
+            if with_error:
+                axes[1].plot(series["t"], series["error"], color=color, linewidth=1.1, zorder=3,
+                             label=f"{label} h − h_d", **(style or {}))  # fmt: skip
+            _plot_thrust(axes[-1], series, color, f"{label} U1", style)
+        axes[0].set_ylabel(ALTITUDE_LABEL)
         axes[0].set_title("(a) Altitude")
         if with_error:
-            _error_panel(axes[1], result, color, name)
+            axes[1].axhline(0.0, color="0.3", linewidth=0.7, zorder=2)
+            axes[1].set_ylabel(ERROR_LABEL)
             axes[1].set_title("(b) Tracking error")
         thrust_ax = axes[-1]
-        _plot_thrust(thrust_ax, result, color, f"{name} U1")
         _hover_line(thrust_ax, result)
+        if show_limits:
+            _limit_lines(thrust_ax, float(result.params.U1_max))
         thrust_ax.set_ylabel(THRUST_LABEL)
-        thrust_ax.set_title(f"({'c' if with_error else 'b'}) Collective thrust")
+        panel = f"({'c' if with_error else 'b'}) Collective thrust"
+        flag = _limits_flag(limits)
+        if flag:
+            thrust_ax.set_title(f"{panel}: {flag}", color=DIVERGED_COLOR)
+        else:
+            thrust_ax.set_title(panel)
         thrust_ax.set_xlabel(TIME_LABEL)
+        if view is not None:
+            thrust_ax.set_xlim(*view)
+            for ax in axes:
+                _fit_y(ax, view)
         _mark_divergence(axes, result)
         _mark_solver_failures(axes[0], result)
-        for ax in axes:
-            ax.legend(loc="best")
-        fig.suptitle(_title(number, f"{what} with {name}"), fontsize=10)
+        figure_legend(fig, ncols=3)
+        fig.suptitle(title or _title(number, f"{what} with {name}"), fontsize=10)
     return fig
 
 
-def step_figure(result: Any, number: int | None = None) -> Figure:
+def _pair(series: Mapping[str, Any], key: str) -> tuple[np.ndarray, np.ndarray]:
+    return series["t"], series[key]
+
+
+def _fit_y(ax: Axes, view: tuple[float, float]) -> None:
+    """Fit the y range to the data inside the time window (lines and envelopes)."""
+    low, high = np.inf, -np.inf
+    for line in ax.get_lines():
+        x = np.asarray(line.get_xdata(), dtype=float)
+        y = np.asarray(line.get_ydata(), dtype=float)
+        if x.size < 2:  # axhline
+            continue
+        inside = (x >= view[0]) & (x <= view[1]) & np.isfinite(y)
+        if inside.any():
+            low, high = min(low, float(np.min(y[inside]))), max(high, float(np.max(y[inside])))
+    for collection in ax.collections:
+        for path in collection.get_paths():
+            vertices = path.vertices
+            inside = (vertices[:, 0] >= view[0]) & (vertices[:, 0] <= view[1])
+            if inside.any():
+                ys = vertices[inside, 1]
+                ys = ys[np.isfinite(ys)]
+                if ys.size:
+                    low, high = min(low, float(ys.min())), max(high, float(ys.max()))
+    for line in ax.get_lines():  # keep the horizontal reference lines in sight
+        y = np.asarray(line.get_ydata(), dtype=float)
+        if np.asarray(line.get_xdata()).size < 2 or np.ptp(y) == 0.0:
+            if np.isfinite(y[0]) and low <= high:
+                low, high = min(low, float(y[0])), max(high, float(y[0]))
+    if low < high:
+        pad = 0.06 * (high - low)
+        ax.set_ylim(low - pad, high + pad)
+
+
+def step_figure(
+    result: Any,
+    number: int | str | None = None,
+    *,
+    view: tuple[float, float] | None = None,
+    limits: Mapping[str, Any] | None = None,
+    extra: Sequence[tuple[Any, str]] = (),
+    title: str | None = None,
+    show_limits: bool | None = None,
+    name: str | None = None,
+) -> Figure:
     """Figs 4-6: the step response of one controller.
 
     Parameters
     ----------
     result : SimulationResult
         A single run of the ``step`` scenario.
-    number : int, optional
+    number : int or str, optional
         The paper's figure number (4, 5 or 6), shown in the title.
+    view : (float, float), optional
+        Time window shown, s (:func:`transient_view`); default the whole run.
+    limits : mapping, optional
+        The run's :func:`~quadanalysis.physical_limits.physical_limits`: a run outside them is
+        flagged in the thrust panel, whose limits are then drawn.
+    extra : sequence of (SimulationResult, str)
+        Further runs of the same controller, drawn dashed in its colour (the practical SMC).
+    title : str, optional
+        Replaces the figure title.
+    show_limits : bool, optional
+        Draw the thrust limits 0 and U1_max (default: when ``limits`` flags the run).
+    name : str, optional
+        The run's name in the legend (default the controller's label).
 
     Returns
     -------
     matplotlib.figure.Figure
         Two axes: (a) altitude h with the reference, (b) thrust U1 with the hover thrust line.
     """
-    return _response_figure(result, number, with_error=False, what="system response")
+    flagged = bool(limits) and not limits.get("within_limits", True)
+    return _response_figure(
+        result,
+        number,
+        False,
+        "system response",
+        view=view,
+        limits=limits,
+        extra=extra,
+        title=title,
+        name=name,
+        show_limits=flagged if show_limits is None else show_limits,
+    )
 
 
-def tracking_figure(result: Any, number: int | None = None) -> Figure:
+def tracking_figure(
+    result: Any,
+    number: int | str | None = None,
+    *,
+    view: tuple[float, float] | None = None,
+    limits: Mapping[str, Any] | None = None,
+    extra: Sequence[tuple[Any, str]] = (),
+    title: str | None = None,
+    show_limits: bool | None = None,
+    name: str | None = None,
+) -> Figure:
     """Figs 7-9: tracking of a reference trajectory by one controller.
 
     Parameters
     ----------
     result : SimulationResult
         A single run of a tracking scenario (``trapezoid`` or ``sine``).
-    number : int, optional
-        The paper's figure number (7, 8 or 9), shown in the title.
+    number, view, limits, extra, title, show_limits, name
+        As :func:`step_figure`.
 
     Returns
     -------
@@ -278,10 +444,28 @@ def tracking_figure(result: Any, number: int | None = None) -> Figure:
         Three axes: (a) altitude h with the reference, (b) tracking error h − h_d, (c) thrust
         U1 with the hover thrust line.
     """
-    return _response_figure(result, number, with_error=True, what="reference trajectory")
+    flagged = bool(limits) and not limits.get("within_limits", True)
+    return _response_figure(
+        result,
+        number,
+        True,
+        "reference trajectory",
+        view=view,
+        limits=limits,
+        extra=extra,
+        title=title,
+        name=name,
+        show_limits=flagged if show_limits is None else show_limits,
+    )
 
 
-def overlay_figure(results_by_controller: Mapping[str, Any], scenario: str) -> Figure:
+def overlay_figure(
+    results_by_controller: Mapping[str, Any],
+    scenario: str,
+    *,
+    view: tuple[float, float] | None = None,
+    title: str | None = None,
+) -> Figure:
     """All controllers on one scenario, on shared axes.
 
     Parameters
@@ -291,6 +475,9 @@ def overlay_figure(results_by_controller: Mapping[str, Any], scenario: str) -> F
         (for example ``None`` for a failed run) are skipped and listed in the title.
     scenario : str
         Scenario name, for the title.
+    view : (float, float), optional
+        Time window shown, s.
+    title : str, optional
 
     Returns
     -------
@@ -298,7 +485,7 @@ def overlay_figure(results_by_controller: Mapping[str, Any], scenario: str) -> F
         Three axes: (a) altitude with the reference, (b) tracking error, (c) thrust.
     """
     with style_context():
-        fig = new_figure(7.0, 6.4)
+        fig = new_figure(FIGURE_WIDTH, 6.8)
         axes = list(fig.subplots(3, 1, sharex=True))
         reference_drawn = False
         missing = []
@@ -307,27 +494,85 @@ def overlay_figure(results_by_controller: Mapping[str, Any], scenario: str) -> F
             if result is None or not hasattr(result, "altitude"):
                 missing.append(CONTROLLER_LABELS.get(name, name))
                 continue
-            color = CONTROLLER_COLORS.get(name, "C4")
+            color = _colour(name)
             label = CONTROLLER_LABELS.get(name, name)
-            _altitude_panel(axes[0], result, color, label, reference=not reference_drawn)
-            reference_drawn = True
-            _error_panel(axes[1], result, color, label)
-            _plot_thrust(axes[2], result, color, label)
+            series = run_series(result, True)
+            if not reference_drawn:
+                axes[0].plot(series["t"], series["h_d"], label="reference h_d", zorder=4,
+                             **REFERENCE_STYLE)  # fmt: skip
+                reference_drawn = True
+            axes[0].plot(series["t"], series["h"], color=color, label=label, zorder=3)
+            axes[1].plot(series["t"], series["error"], color=color, linewidth=1.1, zorder=3,
+                         label=label)  # fmt: skip
+            _plot_thrust(axes[2], series, color, label)
             if not hover_drawn:
                 _hover_line(axes[2], result)
                 hover_drawn = True
             _mark_divergence(axes, result, label, slot)
             _mark_solver_failures(axes[0], result, label)
+        axes[1].axhline(0.0, color="0.3", linewidth=0.7, zorder=2)
         axes[0].set_title("(a) Altitude")
+        axes[0].set_ylabel(ALTITUDE_LABEL)
         axes[1].set_title("(b) Tracking error")
+        axes[1].set_ylabel(ERROR_LABEL)
         axes[2].set_title("(c) Collective thrust")
         axes[2].set_ylabel(THRUST_LABEL)
         axes[2].set_xlabel(TIME_LABEL)
-        for ax in axes:
-            if ax.get_legend_handles_labels()[0]:
-                ax.legend(loc="best", ncols=2)
-        title = f"All controllers, scenario '{scenario}'"
+        if view is not None:
+            axes[2].set_xlim(*view)
+            for ax in axes:
+                _fit_y(ax, view)
+        figure_legend(fig, ncols=4)
+        text = title or f"All controllers, scenario '{scenario}'"
         if missing:
-            title += f" (missing: {', '.join(missing)})"
-        fig.suptitle(title, fontsize=10)
+            text += f" (missing: {', '.join(missing)})"
+        fig.suptitle(text, fontsize=10)
+    return fig
+
+
+def scorecard_figure(
+    step_runs: Mapping[str, Any],
+    trapezoid_runs: Mapping[str, Any],
+    step_view: tuple[float, float],
+    trapezoid_view: tuple[float, float],
+) -> Figure:
+    """The scorecard's overlay: the altitude of the paper's three controllers on the step and
+    on the trapezoid, each panel zoomed to its transient.
+
+    Parameters
+    ----------
+    step_runs, trapezoid_runs : mapping of str to SimulationResult or None
+        Controller → run (failed runs are skipped).
+    step_view, trapezoid_view : (float, float)
+        Time windows shown, s.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes side by side, altitude h against time with the reference.
+    """
+    with style_context():
+        fig = new_figure(FIGURE_WIDTH, 2.45)
+        axes = fig.subplots(1, 2)
+        for ax, runs, view, what in (
+            (axes[0], step_runs, step_view, "(a) 1 m step"),
+            (axes[1], trapezoid_runs, trapezoid_view, "(b) trapezoid"),
+        ):
+            reference = False
+            for name, result in runs.items():
+                if result is None:
+                    continue
+                series = run_series(result, False)
+                if not reference:
+                    ax.plot(series["t"], series["h_d"], label="reference h_d", zorder=4,
+                            **REFERENCE_STYLE)  # fmt: skip
+                    reference = True
+                ax.plot(series["t"], series["h"], color=_colour(name), zorder=3,
+                        label=CONTROLLER_LABELS.get(name, name))  # fmt: skip
+            ax.set_xlim(*view)
+            _fit_y(ax, view)
+            ax.set_title(f"{what}, t = {view[0]:g}–{view[1]:g} s")
+            ax.set_xlabel(TIME_LABEL)
+        axes[0].set_ylabel(ALTITUDE_LABEL)
+        figure_legend(fig, ncols=4)
     return fig

@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY
-from quadanalysis.figures.style import new_figure, style_context
+from quadanalysis.figures.style import FIGURE_WIDTH, figure_legend, new_figure, style_context
 
 __all__ = [
     "monte_carlo_figure",
@@ -26,13 +26,14 @@ __all__ = [
 _ORDER = CONTROLLER_NAMES
 #: One colour per controller in every figure, from the registry.
 _COLORS = {name: spec.colour for name, spec in REGISTRY.items()}
+_NAMES = {name: spec.label for name, spec in REGISTRY.items()}
 _LABELS = {
-    "settling_time": "settling time [s]",
-    "overshoot_pct": "overshoot [%]",
-    "rmse": "tracking RMSE [m]",
-    "peak_thrust": "peak thrust [N]",
-    "time_at_limit": "time at a thrust limit [s]",
-    "control_total_variation": "chattering Σ|ΔU1| [N]",
+    "settling_time": "settling time (s)",
+    "overshoot_pct": "overshoot (%)",
+    "rmse": "RMS error (m)",
+    "peak_thrust": "peak thrust (N)",
+    "time_at_limit": "time at a limit (s)",
+    "control_total_variation": "Σ|ΔU1| (N)",
 }
 
 
@@ -55,19 +56,21 @@ def monte_carlo_figure(campaign: dict[str, Any]) -> Figure:
     summary = campaign["summary"]
     names = _names(summary)
     with style_context():
-        fig = new_figure(7.5, 5.6)
+        fig = new_figure(FIGURE_WIDTH, 6.0)
         axes = fig.subplots(2, 4).ravel()
+        labels = [_NAMES[n] for n in names]
         ax = axes[0]
         rates = [summary[n]["success_rate"] for n in names]
-        ax.bar(names, rates, color=[_COLORS[n] for n in names])
-        ax.set_ylim(0, 1.05)
+        ax.bar(labels, rates, color=[_COLORS[n] for n in names])
+        ax.set_ylim(0, 1.15)
         ax.set_title("success rate")
         for i, rate in enumerate(rates):
-            ax.text(i, rate + 0.01, f"{rate:.2f}", ha="center", va="bottom", fontsize=7)
+            ax.text(i, rate + 0.01, f"{rate:.2f}", ha="center", va="bottom", fontsize=8,
+                    rotation=90)  # fmt: skip
         ax = axes[1]
         rates = [summary[n]["within_overshoot_rate"] for n in names]
-        ax.bar(names, rates, color=[_COLORS[n] for n in names])
-        ax.set_ylim(0, 1.05)
+        ax.bar(labels, rates, color=[_COLORS[n] for n in names])
+        ax.set_ylim(0, 1.15)
         ax.set_title("within overshoot limit")
         for ax, key in zip(axes[2:], _LABELS, strict=True):
             for i, n in enumerate(names):
@@ -77,14 +80,17 @@ def monte_carlo_figure(campaign: dict[str, Any]) -> Figure:
                     [i], [median], yerr=[[median - low], [high - median]], fmt="o",
                     color=_COLORS[n], capsize=4,
                 )  # fmt: skip
-            ax.set_xticks(range(len(names)), names)
+            ax.set_xticks(range(len(names)), labels)
             ax.set_xlim(-0.6, len(names) - 0.4)
             ax.set_title(_LABELS[key])
             if key == "control_total_variation":
                 ax.set_yscale("log")
+        for ax in axes:
+            ax.tick_params(axis="x", labelrotation=90)
         fig.suptitle(
-            f"Monte-Carlo robustness campaign: {campaign['samples']} draws per controller "
-            "(median, 5th-95th percentile)"
+            f"Monte-Carlo campaign: {campaign['samples']} draws per controller "
+            "(median, 5th–95th percentile)",
+            fontsize=10,
         )
     return fig
 
@@ -99,7 +105,7 @@ def sweep_figure(sweeps: dict[str, Any]) -> Figure:
     """
     names_sweeps = list(sweeps)
     with style_context():
-        fig = new_figure(7.5, 5.6)
+        fig = new_figure(FIGURE_WIDTH, 6.2)
         axes = np.atleast_1d(fig.subplots(2, 2)).ravel()
         for ax, sweep in zip(axes, names_sweeps, strict=False):
             table = sweeps[sweep]
@@ -108,7 +114,7 @@ def sweep_figure(sweeps: dict[str, Any]) -> Figure:
                 entry = table[n]
                 settle = np.array([_num(v) for v in entry["settling_time"]])
                 failed = np.array([c is not None for c in entry["criterion"]])
-                ax.plot(values, settle, "-o", ms=3, color=_COLORS[n], label=n)
+                ax.plot(values, settle, "-o", ms=3, color=_COLORS[n], label=_NAMES[n])
                 if failed.any():
                     y = np.where(np.isfinite(settle), settle, np.nanmax(settle[np.isfinite(settle)],
                                                                         initial=1.0))  # fmt: skip
@@ -121,11 +127,13 @@ def sweep_figure(sweeps: dict[str, Any]) -> Figure:
                         or (key == "first_failure" and sweep != "mass" and ff is not None)
                     ):
                         ax.axvline(ff["value"], color=_COLORS[n], ls="--", lw=0.9)
-            unit = f" [{table['unit']}]" if table["unit"] else ""
+            unit = f" ({table['unit']})" if table["unit"] else ""
             ax.set_xlabel(table["label"] + unit)
-            ax.set_ylabel("settling time [s]")
-            ax.set_title(f"sweep: {sweep} (x: fails, dashed: first failure)")
-            ax.legend(loc="best")
+            ax.set_ylabel("settling time (s)")
+            ax.set_title(f"sweep: {sweep.replace('_', ' ')}")
+        figure_legend(fig, ncols=4)
+        fig.suptitle("One-parameter sweeps (×: the run fails, dashed: first failure)",
+                     fontsize=10)  # fmt: skip
     return fig
 
 
@@ -138,10 +146,10 @@ def stability_bound_figure(sweeps: dict[str, Any]) -> Figure:
         ``campaign["sweeps"]`` with ``mass.pid.stability`` and ``motor_lag.pid.stability``.
     """
     with style_context():
-        fig = new_figure(7.5, 3.0)
+        fig = new_figure(FIGURE_WIDTH, 3.6)
         axes = fig.subplots(1, 2)
         for ax, sweep, label in zip(
-            axes, ("mass", "motor_lag"), ("actual mass m' [kg]", "motor time constant τ [s]"),
+            axes, ("mass", "motor_lag"), ("actual mass m' (kg)", "motor time constant τ (s)"),
             strict=True,
         ):  # fmt: skip
             stab = sweeps.get(sweep, {}).get("pid", {}).get("stability")
@@ -150,13 +158,14 @@ def stability_bound_figure(sweeps: dict[str, Any]) -> Figure:
                 continue
             grid = np.asarray(stab["grid"])
             unstable = np.asarray(stab["unstable"], dtype=float)
-            ax.step(grid, unstable, where="mid", color=_COLORS["pid"], label="simulated: unstable")
+            ax.step(grid, unstable, where="mid", color=_COLORS["pid"],
+                    label="PID simulated: unstable")  # fmt: skip
             ax.axvline(stab["analytic"], color="k", ls="--", label="analytic bound")
             ax.axvline(stab["discrete"], color="0.5", ls=":", label="sampled-loop bound")
             ax.set_yticks([0, 1], ["stable", "unstable"])
             ax.set_xlabel(label)
-            ax.set_title(f"PID stability vs {sweep.replace('_', ' ')} (dt {stab['dt']:g} s)")
-            ax.legend(loc="center left", fontsize=7)
+            ax.set_title(f"PID stability vs {sweep.replace('_', ' ')} (Δt {stab['dt']:g} s)")
+        figure_legend(fig, ncols=3)
     return fig
 
 
@@ -176,27 +185,25 @@ def coupled_figure(coupled: dict[str, Any], case: str | None = None) -> Figure:
         case = tilts[-1] if tilts else cases[0]
     names = _names(coupled)
     with style_context():
-        fig = new_figure(7.5, 3.2)
+        fig = new_figure(FIGURE_WIDTH, 3.8)
         left, right = fig.subplots(1, 2)
         for n in names:
             entry = coupled[n][case]
             if "t" in entry:
                 left.plot(entry["t"], 1e3 * np.asarray(entry["altitude_error"]), color=_COLORS[n],
-                          label=n)  # fmt: skip
-        left.set_xlabel("t [s]")
-        left.set_ylabel("altitude error h - h_d [mm] (up)")
+                          label=_NAMES[n])  # fmt: skip
+        left.set_xlabel("time t (s)")
+        left.set_ylabel("tracking error h − h_d (mm)")
         left.set_title(f"6-DOF, {case}")
-        left.legend(loc="best")
         width = 0.8 / max(1, len(names))
         x = np.arange(len(cases))
         for i, n in enumerate(names):
             losses = [1e3 * coupled[n][c]["tilt_induced_loss"] for c in cases]
-            right.bar(x + (i - (len(names) - 1) / 2) * width, losses, width, color=_COLORS[n],
-                      label=n)  # fmt: skip
+            right.bar(x + (i - (len(names) - 1) / 2) * width, losses, width, color=_COLORS[n])
         right.set_xticks(x, cases, rotation=15)
-        right.set_ylabel("tilt-induced altitude loss [mm]")
-        right.set_title("altitude loss minus the level-hover run's")
-        right.legend(loc="best")
+        right.set_ylabel("tilt-induced altitude loss (mm)")
+        right.set_title("loss minus the level-hover run's")
+        figure_legend(fig, ncols=4)
     return fig
 
 

@@ -17,7 +17,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from quadanalysis.figures.style import new_figure, style_context
+from quadanalysis.controllers.registry import REGISTRY
+from quadanalysis.figures.style import FIGURE_WIDTH, figure_legend, new_figure, style_context
 from quadanalysis.stability import (
     MPCStability,
     PIDStability,
@@ -44,8 +45,12 @@ _ZERO = {
     "markersize": 7,
     "linestyle": "none",
 }
-_MARK = "#d62728"
+# markers and limits in colours no controller uses; each loop in its controller's colour
+_MARK = "#000000"
 _LIMIT = "#ff7f0e"
+_PID = REGISTRY["pid"].colour
+_MPC = REGISTRY["mpc"].colour
+_SMC = REGISTRY["smc"].colour
 
 
 def _axis_lines(ax: Axes) -> None:
@@ -70,7 +75,7 @@ def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
         ``"k-high-marker"`` (poles on the imaginary axis at the limits).
     """
     with style_context():
-        fig = new_figure(6.4, 4.8)
+        fig = new_figure(FIGURE_WIDTH, 5.0)
         ax = fig.add_subplot()
         _axis_lines(ax)
         loci = np.asarray(data.loci)
@@ -78,9 +83,9 @@ def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
             (line,) = ax.plot(
                 loci[:, branch].real,
                 loci[:, branch].imag,
-                color="#1f77b4",
+                color=_PID,
                 linewidth=1.2,
-                label="closed-loop poles, k from 1e-4 to 1e3" if branch == 0 else None,
+                label="PID closed-loop poles, k from 10⁻⁴ to 10³" if branch == 0 else None,
             )
             line.set_gid("locus")
         (poles,) = ax.plot(
@@ -108,7 +113,7 @@ def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
         text = "stable for all k" if data.stable_gain_range is None else None
         if data.stable_gain_range is not None:
             k_low, k_high = data.stable_gain_range
-            high = "inf" if k_high == math.inf else f"{k_high:.4g}"
+            high = "∞" if k_high == math.inf else f"{k_high:.4g}"
             text = f"stable for {k_low:.4g} < k < {high}"
             for key, k in (("low", k_low), ("high", k_high)):
                 if key in data.boundary_poles:
@@ -135,7 +140,7 @@ def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
         ax.set_xlabel("real part (1/s)")
         ax.set_ylabel("imaginary part (rad/s)")
         ax.set_title(title or f"Root locus of k·L(s); {text}")
-        ax.legend(loc="upper left")
+        figure_legend(fig, ncols=2)
     return fig
 
 
@@ -156,12 +161,12 @@ def bode_figure(pid: PIDStability, title: str | None = None) -> Figure:
     """
     m = pid.margins
     with style_context():
-        fig = new_figure(6.4, 5.2)
+        fig = new_figure(FIGURE_WIDTH, 5.6)
         mag, pha = fig.subplots(2, 1, sharex=True)
-        (line,) = mag.semilogx(pid.omega, pid.magnitude_db, color="#1f77b4")
+        (line,) = mag.semilogx(pid.omega, pid.magnitude_db, color=_PID, label="PID loop L(jω)")
         line.set_gid("bode-magnitude")
         mag.axhline(0.0, color="0.4", linewidth=0.8, linestyle="--")
-        (line,) = pha.semilogx(pid.omega, pid.phase_deg, color="#1f77b4")
+        (line,) = pha.semilogx(pid.omega, pid.phase_deg, color=_PID)
         line.set_gid("bode-phase")
         pha.axhline(-180.0, color="0.4", linewidth=0.8, linestyle="--")
         if m.gain_crossover_rad_s is not None and m.phase_margin_deg is not None:
@@ -198,8 +203,7 @@ def bode_figure(pid: PIDStability, title: str | None = None) -> Figure:
         mag.set_ylabel("|L(jω)| (dB)")
         pha.set_ylabel("∠L(jω) (deg)")
         pha.set_xlabel("frequency ω (rad/s)")
-        mag.legend(loc="upper right")
-        pha.legend(loc="lower right")
+        figure_legend(fig, ncols=2)
         mag.set_title(
             title or f"Bode plot of the PID loop (Kp {pid.Kp:g}, Ki {pid.Ki:g}, Kd {pid.Kd:g})"
         )
@@ -224,7 +228,7 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
     m = pid.margins
     curve = np.asarray(pid.nyquist_curve)
     with style_context():
-        fig = new_figure(7.6, 4.0)
+        fig = new_figure(FIGURE_WIDTH, 4.2)
         wide, zoom = fig.subplots(1, 2)
         theta = np.linspace(0.0, 2.0 * np.pi, 361)
         crossing = None
@@ -232,11 +236,11 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
             crossing = -1.0 / m.stable_gain_range[0]
         for ax in (wide, zoom):
             _axis_lines(ax)
-            (line,) = ax.plot(curve.real, curve.imag, color="#1f77b4", label="L(jω), ω > 0")
+            (line,) = ax.plot(curve.real, curve.imag, color=_PID, label="PID L(jω), ω > 0")
             line.set_gid("nyquist")
-            ax.plot(curve.real, -curve.imag, color="#1f77b4", linestyle="--", linewidth=0.9,
+            ax.plot(curve.real, -curve.imag, color=_PID, linestyle="--", linewidth=0.9,
                     label="mirror, ω < 0")  # fmt: skip
-            (crit,) = ax.plot([-1.0], [0.0], marker="+", color=_MARK, markersize=12,
+            (crit,) = ax.plot([-1.0], [0.0], marker="+", color=_LIMIT, markersize=12,
                               markeredgewidth=2, linestyle="none", label="−1")  # fmt: skip
             crit.set_gid("critical-point")
             if crossing is not None:
@@ -256,7 +260,7 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
             (circle,) = zoom.plot(
                 -1.0 + radius * np.cos(theta),
                 radius * np.sin(theta),
-                color=_MARK,
+                color=_LIMIT,
                 linewidth=0.8,
                 label=f"|1 + L| = 1/Ms (Ms = {m.sensitivity_peak:.3g})",
             )
@@ -272,8 +276,7 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
         zoom.set_aspect("equal", adjustable="box")
         wide.set_title(title or f"Nyquist: {m.nyquist_encirclements} encirclements of −1")
         zoom.set_title("zoom around −1")
-        wide.legend(loc="upper left", fontsize=7)
-        zoom.legend(loc="lower left", fontsize=7)
+        figure_legend(fig, ncols=3)
     return fig
 
 
@@ -297,23 +300,24 @@ def pole_zero_figure(pid: PIDStability, smc: SMCStability, mpc: MPCStability) ->
         ("pid", "PID, T(s)", pid.margins.closed_loop_poles, pid.margins.closed_loop_zeros),
         (
             "smc",
-            f"SMC inside the boundary layer (φ = {smc.boundary_layer:g})",
-            smc.layer_margins.closed_loop_poles,
-            smc.layer_margins.closed_loop_zeros,
+            f"SMC ({smc.switching}): the loop near s = 0",
+            smc.law_margins.closed_loop_poles,
+            smc.law_margins.closed_loop_zeros,
         ),
         ("mpc", f"MPC, Δt = {mpc.design.dt:.3g} s", mpc.loop.eigenvalues, mpc.closed_loop_zeros),
     )
     with style_context():
-        fig = new_figure(9.0, 3.4)
+        fig = new_figure(FIGURE_WIDTH, 3.4)
         axes = fig.subplots(1, 3)
         for ax, (key, title, poles, zeros) in zip(axes, panels, strict=True):
             _axis_lines(ax)
             poles = np.asarray(poles, dtype=complex)
             zeros = np.asarray(zeros, dtype=complex)
-            (p,) = ax.plot(poles.real, poles.imag, label="poles", **_POLE)
+            colour = {"pid": _PID, "smc": _SMC, "mpc": _MPC}[key]
+            (p,) = ax.plot(poles.real, poles.imag, label="poles", **{**_POLE, "color": colour})
             p.set_gid(f"poles-{key}")
             if zeros.size:
-                (z,) = ax.plot(zeros.real, zeros.imag, label="zeros", **_ZERO)
+                (z,) = ax.plot(zeros.real, zeros.imag, label="zeros", **{**_ZERO, "color": colour})
                 z.set_gid(f"zeros-{key}")
             if key == "mpc":
                 theta = np.linspace(0.0, 2.0 * np.pi, 361)
@@ -323,7 +327,7 @@ def pole_zero_figure(pid: PIDStability, smc: SMCStability, mpc: MPCStability) ->
                 ax.set_aspect("equal", adjustable="datalim")
                 ax.set_xlabel("Re z")
                 ax.set_ylabel("Im z")
-                ax.set_title(f"{title}; ρ = {mpc.loop.spectral_radius:.4f}")
+                ax.set_title(f"{title}\nρ = {mpc.loop.spectral_radius:.4f}")
             else:
                 values = np.concatenate([poles, zeros])
                 span = max(1.0, float(np.max(np.abs(values)))) * 1.2
@@ -332,7 +336,7 @@ def pole_zero_figure(pid: PIDStability, smc: SMCStability, mpc: MPCStability) ->
                 ax.set_xlabel("Re s (1/s)")
                 ax.set_ylabel("Im s (rad/s)")
                 ax.set_title(title)
-            ax.legend(loc="upper left", fontsize=7)
+        figure_legend(fig, ncols=3)
     return fig
 
 
@@ -353,20 +357,20 @@ def mpc_lyapunov_figure(mpc: MPCStability) -> Figure:
         raise ValueError("mpc has no simulated trajectory: use mpc_stability(simulate_step=True)")
     traj = mpc.trajectory
     with style_context():
-        fig = new_figure(6.4, 3.8)
+        fig = new_figure(FIGURE_WIDTH, 4.0)
         ax = fig.add_subplot()
         positive = traj["V"] > 0.0
-        (v,) = ax.semilogy(traj["k"][positive], traj["V"][positive], color="#2ca02c",
+        (v,) = ax.semilogy(traj["k"][positive], traj["V"][positive], color=_MPC,
                            label="V(k) = x̃ᵀPx̃ (discrete Lyapunov, Q = I)")  # fmt: skip
         v.set_gid("lyapunov-V")
         jv = traj["value_function"]
-        (j,) = ax.semilogy(traj["k"][jv > 0], jv[jv > 0], color="#9467bd", linestyle="--",
+        (j,) = ax.semilogy(traj["k"][jv > 0], jv[jv > 0], color="black", linestyle="--",
                            label="J*(k), optimal cost of eq. (20)")  # fmt: skip
         j.set_gid("value-function")
         ax.set_xlabel(f"sample k (Δt = {mpc.design.dt:.3g} s)")
         ax.set_ylabel("V, J* (m², log scale)")
         ax.set_title("MPC step: Lyapunov function along the closed loop")
-        ax.legend(loc="upper right")
+        figure_legend(fig, ncols=2)
     return fig
 
 
@@ -385,26 +389,31 @@ def smc_lyapunov_figure(smc: SMCStability) -> Figure:
         ``"reaching-measured"``.
     """
     with style_context():
-        fig = new_figure(6.4, 3.8)
+        fig = new_figure(FIGURE_WIDTH, 4.0)
         ax = fig.add_subplot()
-        end = min(smc.t.size, int(np.searchsorted(smc.t, 3.0 * smc.reaching_time_bound)) + 1)
-        (v,) = ax.plot(smc.t[:end], smc.V[:end], color="#d62728", label="V = s²/2 (simulated)")
+        horizon = 1.2 * max(smc.reaching_time_lyapunov_bound, smc.reaching_time_exact)
+        end = min(smc.t.size, int(np.searchsorted(smc.t, horizon)) + 1)
+        (v,) = ax.plot(smc.t[:end], smc.V[:end], color=_SMC, label="V = s²/2 (simulated)")
         v.set_gid("lyapunov-V")
         (c,) = ax.plot(smc.t[:end], smc.V_comparison[:end], color="black", linestyle="--",
                        linewidth=1.0, label="ṡ = −Kb s − Ka sgn s from s0")  # fmt: skip
         c.set_gid("comparison")
-        bound = ax.axvline(smc.reaching_time_bound, color=_LIMIT, linestyle=":",
-                           label=f"bound ln(1 + Kb|s0|/Ka)/Kb = "
-                           f"{smc.reaching_time_bound:.4f} s")  # fmt: skip
+        exact = ax.axvline(smc.reaching_time_exact, color=_LIMIT, linestyle=":",
+                           label=f"exact nominal time ln(1 + Kb|s0|/Ka)/Kb = "
+                           f"{smc.reaching_time_exact:.4f} s")  # fmt: skip
+        exact.set_gid("reaching-exact")
+        bound = ax.axvline(smc.reaching_time_lyapunov_bound, color="0.35", linestyle="--",
+                           label=f"Lyapunov bound |s0|/Ka = "
+                           f"{smc.reaching_time_lyapunov_bound:.4f} s")  # fmt: skip
         bound.set_gid("reaching-bound")
         if smc.reaching_time_measured is not None:
-            measured = ax.axvline(smc.reaching_time_measured, color="#1f77b4", linestyle="-.",
+            measured = ax.axvline(smc.reaching_time_measured, color="black", linestyle="-.",
                                   label=f"measured {smc.reaching_time_measured:.4f} s")  # fmt: skip
             measured.set_gid("reaching-measured")
         ax.set_xlabel("time t (s)")
         ax.set_ylabel("V = s²/2 (m²/s²)")
         ax.set_title(f"SMC reaching phase ({smc.switching}): V̇ ≤ −Ka|s| until s = 0")
-        ax.legend(loc="upper right")
+        figure_legend(fig, ncols=2)
     return fig
 
 
@@ -419,21 +428,22 @@ def stability_figures(evidence: StabilityEvidence) -> dict[str, Figure]:
     Returns
     -------
     dict of str to Figure
-        ``root_locus``, ``bode``, ``nyquist``, ``pole_zero``, ``mpc_lyapunov``,
-        ``smc_lyapunov`` (those whose controller has evidence).
+        ``root_locus``, ``bode``, ``nyquist``, ``mpc_lyapunov``, ``smc_lyapunov``,
+        ``pole_zero`` (those whose controller has evidence), in the report's order.
     """
     pid = evidence.controllers.get("pid")
     mpc = evidence.controllers.get("mpc")
     smc = evidence.controllers.get("smc")
     out: dict[str, Figure] = {}
+    # in the order the report shows them, which numbers them
     if pid is not None:
         out["root_locus"] = root_locus_figure(pid.root_locus)
         out["bode"] = bode_figure(pid)
         out["nyquist"] = nyquist_figure(pid)
-    if pid is not None and smc is not None and mpc is not None:
-        out["pole_zero"] = pole_zero_figure(pid, smc, mpc)
     if mpc is not None:
         out["mpc_lyapunov"] = mpc_lyapunov_figure(mpc)
     if smc is not None:
         out["smc_lyapunov"] = smc_lyapunov_figure(smc)
+    if pid is not None and smc is not None and mpc is not None:
+        out["pole_zero"] = pole_zero_figure(pid, smc, mpc)
     return out

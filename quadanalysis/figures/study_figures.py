@@ -1,23 +1,28 @@
 """Which figures a report has, and how each is drawn from a :class:`~quadanalysis.study.Study`.
 
 The paper's figures keep the paper's numbers (:data:`FIGURE_MANIFEST`, Fig. 3 … Fig. 9: always
-the paper's three controllers); our own figures are numbered S (scenario overlays of every
-registered controller, then the step and trapezoid of each controller beyond the paper), A
-(stability evidence) and R (robustness). A missing figure never renumbers the rest.
+the paper's three controllers); their companions with 0 ≤ U1 ≤ U1_max are Fig. L4 … L9
+(:data:`LIMITED_MANIFEST`, files ``fig4_limited`` …); our own figures are numbered S (the
+scorecard overlay, scenario overlays of every registered controller, then the step and
+trapezoid of each controller beyond the paper), A (stability evidence) and R (robustness), each
+series in the order the report shows them. A missing figure never renumbers the rest.
 
-:func:`plan_figures` only decides what to draw and returns a drawing function per figure; the
-figures themselves take results and evidence from the study and compute nothing.
+:func:`plan_figures` only decides what to draw and returns a drawing function (and, for the
+figures of runs, a CSV of the plotted series) per figure; the figures themselves take results
+and evidence from the study and compute nothing.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from matplotlib.figure import Figure
 
-from quadanalysis.controllers.registry import REGISTRY
+from quadanalysis.controllers.registry import PAPER_CONTROLLERS, REGISTRY
 from quadanalysis.figures import paper_figures as pf
+from quadanalysis.figures.figure_data import csv_bytes, open_loop_series, run_series
 from quadanalysis.figures.robustness_figures import robustness_figures
 from quadanalysis.figures.stability_figures import stability_figures
 from quadanalysis.scenarios import SCENARIOS
@@ -26,11 +31,15 @@ from quadanalysis.study import Study, error_text
 __all__ = [
     "FigureSpec",
     "FIGURE_MANIFEST",
+    "LIMITED_MANIFEST",
+    "SCORECARD_FIGURE",
     "SUPPLEMENTARY_FIGURES",
     "ROBUSTNESS_FIGURE_TITLES",
+    "STABILITY_FIGURE_TITLES",
     "PlannedFigure",
     "controller_figures",
     "plan_figures",
+    "TRAPEZOID_TRANSIENT",
 ]
 
 
@@ -107,20 +116,45 @@ FIGURE_MANIFEST: tuple[FigureSpec, ...] = (
     ),
 )  # fmt: skip
 
+#: The companions of Figs 4-9 with 0 ≤ U1 ≤ U1_max (the practical SMC beside the paper's).
+LIMITED_MANIFEST: tuple[FigureSpec, ...] = tuple(
+    FigureSpec(
+        f"{spec.key}_limited",
+        spec.label.replace("Fig. ", "Fig. L"),
+        f"{spec.caption}, with the thrust held to 0 ≤ U1 ≤ U1_max",
+        spec.scenario,
+        spec.controller,
+    )
+    for spec in FIGURE_MANIFEST
+    if spec.controller is not None
+)
+
+#: The scorecard's overlay (first in the report).
+SCORECARD_FIGURE = FigureSpec(
+    "scorecard", "Fig. S1",
+    "The paper's three controllers on the step and on the trapezoid, zoomed to the transients",
+    "step", None,
+)  # fmt: skip
+
 #: Our own figures (not in the paper), with stable names.
 SUPPLEMENTARY_FIGURES: tuple[FigureSpec, ...] = (
-    FigureSpec("overlay-step", "Fig. S1", "Every controller on the 1 m step", "step", None),
+    FigureSpec("overlay-step", "Fig. S2", "Every controller on the 1 m step", "step", None),
     FigureSpec(
-        "overlay-trapezoid", "Fig. S2", "Every controller on the trapezoid", "trapezoid", None
+        "overlay-trapezoid", "Fig. S3", "Every controller on the trapezoid", "trapezoid", None
     ),  # fmt: skip
-    FigureSpec("overlay-sine", "Fig. S3", "Every controller on the sinusoid", "sine", None),
+    FigureSpec("overlay-sine", "Fig. S4", "Every controller on the sinusoid", "sine", None),
 )
+
+#: The time window of the scorecard's trapezoid panel: from just before the climb starts to
+#: the end of the MPC's catching up after the first corner, as offsets from the climb's start
+#: and from the first corner, s.
+TRAPEZOID_TRANSIENT = (-1.0, 3.0)
 
 
 def controller_figures() -> tuple[FigureSpec, ...]:
-    """The step and trapezoid figures of every controller beyond the paper (Fig. S4 on)."""
+    """The step and trapezoid figures of every controller beyond the paper (Fig. S5 on)."""
     specs = []
-    number = len(SUPPLEMENTARY_FIGURES) + 1
+    number = len(SUPPLEMENTARY_FIGURES) + 2
     for name, spec in REGISTRY.items():
         if spec.in_paper:
             continue
@@ -138,6 +172,16 @@ def controller_figures() -> tuple[FigureSpec, ...]:
     return tuple(specs)
 
 
+#: Captions of the stability figures, in the order the report shows them (A1, A2, ...).
+STABILITY_FIGURE_TITLES: dict[str, str] = {
+    "root_locus": "root locus of the PID loop k·L(s)",
+    "bode": "Bode plot of the PID loop with its margins",
+    "nyquist": "Nyquist plot of the PID loop",
+    "mpc_lyapunov": "MPC: the Lyapunov function and the optimal cost along the step",
+    "smc_lyapunov": "SMC: V = s²/2 in the reaching phase, with the exact time and the bound",
+    "pole_zero": "closed-loop poles and zeros of the three laws",
+}
+
 #: Captions of the robustness figures (by the names robustness_figures() gives them).
 ROBUSTNESS_FIGURE_TITLES: dict[str, str] = {
     "monte_carlo": "Monte-Carlo distributions of the step metrics under uncertainty",
@@ -149,7 +193,8 @@ ROBUSTNESS_FIGURE_TITLES: dict[str, str] = {
 
 @dataclass(frozen=True)
 class PlannedFigure:
-    """One figure of the report: its number and caption, and how to draw it.
+    """One figure of the report: its number and caption, how to draw it, and (for figures of
+    runs) the CSV of what it plots.
 
     ``draw`` is None when the computation it needs failed (``error`` says which).
     """
@@ -160,6 +205,7 @@ class PlannedFigure:
     draw: Callable[[], Figure] | None
     notes: tuple[str, ...] = field(default=())
     error: str | None = None
+    table: Callable[[], bytes] | None = None
 
 
 def _missing(spec: FigureSpec, cause: str | None) -> PlannedFigure:
@@ -172,20 +218,114 @@ def _missing(spec: FigureSpec, cause: str | None) -> PlannedFigure:
     )
 
 
+def _settling(study: Study, scenario: str, names: Any, limited: bool = False) -> list[Any]:
+    runs = study.limited.get(scenario, {}) if limited and study.limited else study.runs[scenario]
+    return [runs[n].record.metrics.get("settling_time") if n in runs else None for n in names]
+
+
+def _view_note(view: tuple[float, float] | None, duration: float, key: str) -> str | None:
+    if view is None or view[1] >= duration:
+        return None
+    return (
+        f"Time axis fitted to the transient: t = {view[0]:g}–{view[1]:g} s of the "
+        f"{duration:g} s run (the whole run is in {key}.csv)."
+    )
+
+
 def _run_figure(study: Study, spec: FigureSpec) -> PlannedFigure:
     run = study.runs[spec.scenario][spec.controller]
     if run.result is None:
         return _missing(spec, run.record.error)
     number = spec.label.split()[-1]
     number = int(number) if number.isdigit() else number
-    maker = pf.step_figure if SCENARIOS[spec.scenario].kind == "step" else pf.tracking_figure
-    note = pf.chatter_note(run.result)
+    scenario = SCENARIOS[spec.scenario]
+    step = scenario.kind == "step"
+    maker = pf.step_figure if step else pf.tracking_figure
+    limits = run.record.physical_limits
+    view = pf.transient_view(_settling(study, spec.scenario, [spec.controller]),
+                             scenario.duration) if step else None  # fmt: skip
+    label = REGISTRY[spec.controller].label if spec.controller in REGISTRY else spec.controller
+    notes = tuple(n for n in (
+        pf.chatter_note(run.result), pf.limits_note(limits, label),
+        _view_note(view, scenario.duration, spec.key),
+    ) if n)  # fmt: skip
     return PlannedFigure(
         spec.key,
         spec.label,
         f"{spec.label}. {spec.caption}",
-        lambda r=run.result, n=number: maker(r, n),
-        (note,) if note else (),
+        lambda r=run.result, n=number, v=view, lim=limits: maker(r, n, view=v, limits=lim),
+        notes,
+        table=lambda r=run.result, name=label, s=step: csv_bytes([(name, run_series(r, not s))]),
+    )
+
+
+def _limited_figure(study: Study, spec: FigureSpec) -> PlannedFigure:
+    group = (study.limited or {}).get(spec.scenario, {})
+    run = group.get(spec.controller)
+    if run is None or run.result is None:
+        return _missing(spec, run.record.error if run is not None else "not computed")
+    scenario = SCENARIOS[spec.scenario]
+    step = scenario.kind == "step"
+    maker = pf.step_figure if step else pf.tracking_figure
+    variant = (study.limited_practical or {}) if spec.controller == "smc" else {}
+    extra_run = group.get(variant.get("name", ""))
+    extra = []
+    label = REGISTRY[spec.controller].label
+    name = label
+    if extra_run is not None and extra_run.result is not None:
+        name = f"{label} {run.result.controller_settings.get('switching', '')}".strip()
+        extra = [(extra_run.result, f"{label} {variant['switching']} (φ = "
+                  f"{variant['boundary_layer']:g} m/s)")]  # fmt: skip
+    names = [spec.controller] + ([variant["name"]] if extra else [])
+    view = pf.transient_view(_settling(study, spec.scenario, names, limited=True),
+                             scenario.duration) if step else None  # fmt: skip
+    number = spec.label.split()[-1]
+    title = f"Fig. {number}: {spec.caption[:1].lower()}{spec.caption[1:]}"
+    notes = [f"The same scenario as Fig. {number[1:]} with 0 ≤ U1 ≤ U1_max = "
+             f"{run.result.params.U1_max:.3g} N (the MPC's QP constrained alike)."]  # fmt: skip
+    if extra:
+        notes.append(
+            "Beside the paper's sgn law (solid), its practical form with tanh(s/φ) switching "
+            "(dashed), the same colour: one controller."
+        )
+    notes += [n for n in (pf.chatter_note(run.result), _view_note(view, scenario.duration,
+                                                                  spec.key)) if n]  # fmt: skip
+    pairs = [(name, run.result)] + [(e[1], e[0]) for e in extra]
+    return PlannedFigure(
+        spec.key,
+        spec.label,
+        f"{spec.label}. {spec.caption}",
+        lambda r=run.result, v=view, x=tuple(extra), t=title, n=name: maker(
+            r, None, view=v, extra=x, title=t, show_limits=True, name=n
+        ),  # fmt: skip
+        tuple(notes),
+        table=lambda p=tuple(pairs), s=step: csv_bytes(
+            [(label, run_series(r, not s)) for label, r in p]
+        ),  # fmt: skip
+    )
+
+
+def _scorecard_figure(study: Study) -> PlannedFigure:
+    step_runs = {n: study.runs["step"][n].result for n in PAPER_CONTROLLERS}
+    trapezoid_runs = {n: study.runs["trapezoid"][n].result for n in PAPER_CONTROLLERS}
+    step_view = pf.transient_view(_settling(study, "step", PAPER_CONTROLLERS),
+                                  SCENARIOS["step"].duration)  # fmt: skip
+    reference = SCENARIOS["trapezoid"].reference
+    corners = list(getattr(reference, "corner_times", None) or [0.0, 0.0])
+    trapezoid_view = (max(0.0, corners[0] + TRAPEZOID_TRANSIENT[0]),
+                      corners[1] + TRAPEZOID_TRANSIENT[1])  # fmt: skip
+    spec = SCORECARD_FIGURE
+    return PlannedFigure(
+        spec.key,
+        spec.label,
+        f"{spec.label}. {spec.caption}",
+        lambda: pf.scorecard_figure(step_runs, trapezoid_runs, step_view, trapezoid_view),
+        (
+            f"Without thrust limits, as the paper's runs; the step is shown for "
+            f"t = 0–{step_view[1]:g} s of {SCENARIOS['step'].duration:g} s, the trapezoid for "
+            f"t = {trapezoid_view[0]:g}–{trapezoid_view[1]:g} s (the climb and its first "
+            "corner).",
+        ),  # fmt: skip
     )
 
 
@@ -198,9 +338,36 @@ def _group(key: str, what: str, draw: Callable, evidence: object, planned: list)
         return {}
 
 
+def _overlay(study: Study, spec: FigureSpec) -> PlannedFigure:
+    group = {name: run.result for name, run in study.runs[spec.scenario].items()}
+    notes = [n for n in (pf.chatter_note(r) for r in group.values() if r) if n]
+    notes += [
+        n
+        for name, run in study.runs[spec.scenario].items()
+        if (n := pf.limits_note(run.record.physical_limits, REGISTRY[name].label))
+    ]
+    scenario = SCENARIOS[spec.scenario]
+    view = None
+    if scenario.kind == "step":
+        view = pf.transient_view(_settling(study, spec.scenario, list(group)), scenario.duration)
+        note = _view_note(view, scenario.duration, spec.key)
+        notes += [note] if note else []
+    labels = {name: REGISTRY[name].label for name in group}
+    return PlannedFigure(
+        spec.key,
+        spec.label,
+        f"{spec.label}. {spec.caption}",
+        lambda g=group, s=spec.scenario, v=view: pf.overlay_figure(g, s, view=v),
+        tuple(notes),
+        table=lambda g=group: csv_bytes(
+            [(labels[n], run_series(r, True)) for n, r in g.items() if r is not None]
+        ),
+    )
+
+
 def plan_figures(study: Study) -> list[PlannedFigure]:
     """Every figure of the report for ``study``, in order of appearance."""
-    planned: list[PlannedFigure] = []
+    planned: list[PlannedFigure] = [_scorecard_figure(study)]
     for spec in FIGURE_MANIFEST:
         if spec.scenario == "open-loop":
             if study.open_loop is None:
@@ -213,34 +380,29 @@ def plan_figures(study: Study) -> list[PlannedFigure]:
                         spec.label,
                         f"{spec.label}. {spec.caption}",
                         lambda runs=runs: pf.figure3(runs),
+                        table=lambda runs=runs: csv_bytes(
+                            [(label, open_loop_series(r)) for label, r in runs.items()]),
                     )
-                )
+                )  # fmt: skip
             continue
         planned.append(_run_figure(study, spec))
-    for spec in SUPPLEMENTARY_FIGURES:
-        group = {name: run.result for name, run in study.runs[spec.scenario].items()}
-        notes = tuple(n for n in (pf.chatter_note(r) for r in group.values() if r) if n)
-        planned.append(
-            PlannedFigure(
-                spec.key,
-                spec.label,
-                f"{spec.label}. {spec.caption}",
-                lambda g=group, s=spec.scenario: pf.overlay_figure(g, s),
-                notes,
-            )
-        )
+    planned.extend(_limited_figure(study, spec) for spec in LIMITED_MANIFEST)
+    planned.extend(_overlay(study, spec) for spec in SUPPLEMENTARY_FIGURES)
     planned.extend(_run_figure(study, spec) for spec in controller_figures())
     if study.stability is not None:
         drawn = _group("stability-figures", "stability figures", stability_figures,
                        study.stability, planned)  # fmt: skip
-        for index, (name, figure) in enumerate(drawn.items(), 1):
+        order = [n for n in STABILITY_FIGURE_TITLES if n in drawn] + [
+            n for n in drawn if n not in STABILITY_FIGURE_TITLES]  # fmt: skip
+        for index, name in enumerate(order, 1):
             label = f"Fig. A{index}"
+            title = STABILITY_FIGURE_TITLES.get(name, name.replace("_", " "))
             planned.append(
                 PlannedFigure(
                     f"stability-{name}".replace("_", "-"),
                     label,
-                    f"{label}. Stability evidence: {name.replace('_', ' ')}",
-                    lambda f=figure: f,
+                    f"{label}. Stability evidence: {title}",
+                    lambda f=drawn[name]: f,
                 )
             )
     if study.robustness is not None:

@@ -32,6 +32,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = [
+    "FIGURE_WIDTH",
+    "MIN_FONT_SIZE",
+    "NEUTRAL_COLOURS",
+    "STATUS_COLOUR",
+    "figure_legend",
     "RC_PARAMS",
     "PNG_DPI",
     "SVG_METADATA",
@@ -45,23 +50,34 @@ __all__ = [
 #: Resolution of the PNG copies (dots per inch).
 PNG_DPI = 150
 
+#: Width of every figure, in: the report prints each at the full width of the page's text
+#: (A4 less 15 mm margins: 180 mm, 7.09 in), so text keeps its size in print.
+FIGURE_WIDTH = 7.0
+#: The smallest font size used in a figure, pt (at FIGURE_WIDTH: 8.1 pt in print).
+MIN_FONT_SIZE = 8.0
+
+#: Colours for lines that are not a controller (Fig. 3's runs, markers): none of them is a
+#: controller's registry colour, so a colour always means the same controller.
+NEUTRAL_COLOURS: tuple[str, ...] = ("#000000", "#8c564b", "#ff7f0e", "#17becf", "#7f7f7f")
+#: Divergence, failures and physical-limit flags.
+STATUS_COLOUR = "#a00000"
+
 #: Fixed style; applied while a figure is built and while it is rendered.
 RC_PARAMS: dict[str, Any] = {
     "font.family": "sans-serif",
     "font.sans-serif": ["DejaVu Sans"],
     "font.size": 9.0,
-    "axes.titlesize": 9.5,
+    "axes.titlesize": 9.0,
     "axes.labelsize": 9.0,
-    "legend.fontsize": 8.0,
-    "xtick.labelsize": 8.0,
-    "ytick.labelsize": 8.0,
+    "legend.fontsize": MIN_FONT_SIZE,
+    "xtick.labelsize": MIN_FONT_SIZE,
+    "ytick.labelsize": MIN_FONT_SIZE,
     "axes.grid": True,
     "grid.alpha": 0.35,
     "grid.linewidth": 0.6,
     "lines.linewidth": 1.4,
-    "axes.prop_cycle": matplotlib.cycler(
-        color=["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
-    ),
+    # a default colour never looks like a controller's
+    "axes.prop_cycle": matplotlib.cycler(color=list(NEUTRAL_COLOURS)),
     "figure.dpi": 100.0,
     "savefig.dpi": PNG_DPI,
     "savefig.facecolor": "white",
@@ -88,7 +104,39 @@ def style_context() -> Iterator[None]:
         yield
 
 
-def new_figure(width: float = 7.0, height: float = 4.6) -> Figure:
+def figure_legend(fig: Figure, ncols: int = 3) -> Any:
+    """One legend for the whole figure, below its panels (never on the data): every labelled
+    artist of every axes, each label once, in drawing order.
+
+    Parameters
+    ----------
+    fig : Figure
+    ncols : int
+
+    Returns
+    -------
+    matplotlib.legend.Legend or None
+        None when nothing is labelled.
+    """
+    handles, labels = [], []
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(handle)
+                labels.append(label)
+    if not handles:
+        return None
+    # as many columns as fit the figure's width: a legend wider than the figure is cut off
+    # (an entry is about 3.5 em of handle and padding plus 0.6 em a character)
+    size = matplotlib.rcParams["legend.fontsize"]
+    size = size if isinstance(size, int | float) else MIN_FONT_SIZE
+    entry = (3.5 + 0.6 * max(len(label) for label in labels)) * size / 72.0
+    fits = max(1, int(fig.get_size_inches()[0] * 0.96 // entry))
+    return fig.legend(handles, labels, loc="outside lower center", ncols=min(ncols, fits),
+                      frameon=False)  # fmt: skip
+
+
+def new_figure(width: float = FIGURE_WIDTH, height: float = 4.6) -> Figure:
     """A white :class:`~matplotlib.figure.Figure` with an Agg canvas, constrained layout.
 
     Parameters

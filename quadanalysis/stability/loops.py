@@ -584,6 +584,27 @@ class RootLocusData:
     boundary_poles: dict[str, np.ndarray]
 
 
+def _turning_gains(loop: control.LTI) -> list[np.ndarray]:
+    """Gains clustered around each breakaway or break-in point of the root locus of k·L:
+    the positive real k_b = −D(s_b)/N(s_b) at the roots s_b of N D′ − N′ D."""
+    num, den = _num_den(loop)
+    condition = np.polysub(np.polymul(num, np.polyder(den)), np.polymul(np.polyder(num), den))
+    if condition.size < 2:
+        return []
+    offsets = np.logspace(-7.0, -0.5, 120)
+    out = []
+    for s_b in np.roots(condition):
+        value = np.polyval(num, s_b)
+        if value == 0.0:
+            continue
+        k_b = -np.polyval(den, s_b) / value
+        if abs(k_b.imag) > 1e-9 * max(1.0, abs(k_b.real)) or not k_b.real > 0.0:
+            continue
+        k_b = float(k_b.real)
+        out.append(k_b * np.concatenate([1.0 - offsets, [1.0], 1.0 + offsets]))
+    return out
+
+
 def root_locus_data(
     loop: control.LTI,
     gains: np.ndarray | None = None,
@@ -605,7 +626,12 @@ def root_locus_data(
     RootLocusData
     """
     margins = loop_margins(loop) if margins is None else margins
-    gains = np.logspace(-4.0, 3.0, 1401) if gains is None else np.asarray(gains, dtype=float)
+    if gains is None:
+        gains = np.logspace(-4.0, 3.0, 1401)
+        # where branches meet and turn (breakaway and break-in points) the poles move like
+        # √(k − k_b): a log grid steps over the turn, so sample densely around each k_b
+        gains = np.concatenate([gains, *(_turning_gains(margins.loop))])
+    gains = np.asarray(gains, dtype=float)
     extra = [1.0]
     if margins.stable_gain_range is not None:
         extra += [k for k in margins.stable_gain_range if 0.0 < k < math.inf]
