@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
@@ -113,16 +114,18 @@ def _progress(quiet: bool) -> Callable[[str], None] | None:
         return None
 
     in_bar = False
+    start = time.monotonic()
 
     def report(step: str) -> None:
         nonlocal in_bar
+        elapsed = f"[{time.monotonic() - start:5.1f} s]"
         if step.endswith("%"):  # a progress bar: redraw it in place
-            sys.stderr.write(f"\rquadanalysis: {step}")
+            sys.stderr.write(f"\rquadanalysis: {elapsed} {step}")
             in_bar = not step.endswith("100 %")
             if not in_bar:
                 sys.stderr.write("\n")
         else:
-            sys.stderr.write(("\n" if in_bar else "") + f"quadanalysis: {step} ...\n")
+            sys.stderr.write(("\n" if in_bar else "") + f"quadanalysis: {elapsed} {step} ...\n")
             in_bar = False
         sys.stderr.flush()
 

@@ -96,7 +96,8 @@ def format_stability_table(summary: dict) -> str:
         )
     rows += [
         ("SMC", "sliding pole [1/s]", _num(smc["sliding_pole"])),
-        ("SMC", "reaching-time bound [s]", _num(smc["reaching_time_bound"])),
+        ("SMC", "exact nominal reaching time [s]", _num(smc["reaching_time_exact"])),
+        ("SMC", "Lyapunov bound |s0|/Ka [s]", _num(smc["reaching_time_lyapunov_bound"])),
         ("SMC", "reaching time measured [s]", _num(smc["reaching_time_measured"])),
         ("SMC", "V' <= -Ka|s| until reaching", _num(smc["lyapunov_decrease_holds"])),
         ("SMC", "boundary-layer poles", _pair_text(smc["boundary_layer_poles"])),

@@ -1104,6 +1104,7 @@ def _dominant(pairs: Any) -> list[float]:
 
 
 _ENV: Any = None
+_COMPILED: dict[str, Any] = {}
 
 
 def _words(items: Any) -> str:
@@ -1191,7 +1192,11 @@ def render_text(template: str, context: Mapping[str, Any]) -> tuple[str, str | N
     if _ENV is None:
         _ENV = _template_env()
     try:
-        text = _ENV.from_string(template).render(**context)
+        compiled = _COMPILED.get(template)
+        if compiled is None:
+            # compiling is the costly part, and every study evaluates the claims several times
+            compiled = _COMPILED[template] = _ENV.from_string(template)
+        text = compiled.render(**context)
     except Exception as error:  # a name missing in this run: say so, never crash the report
         message = _one_line(str(error)) or type(error).__name__
         return f"(not available in this run: {message})", message

@@ -415,9 +415,12 @@ def _start_pool() -> concurrent.futures.Executor | None:
     """Two worker processes: the robustness campaign runs on one while this process simulates,
     and the figures are rendered on both. None (everything in this process) if none can be
     started."""
+    # fork where the platform has it: the workers then start with every module this process
+    # has imported (about 1.5 s of CPU each with spawn); spawn elsewhere
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     try:
         return concurrent.futures.ProcessPoolExecutor(
-            max_workers=2, mp_context=multiprocessing.get_context("spawn")
+            max_workers=2, mp_context=multiprocessing.get_context(method)
         )
     except (OSError, RuntimeError, ImportError):
         return None

@@ -99,7 +99,9 @@ def variant_job(settings: Settings, variant: Mapping[str, Any]) -> dict[str, Any
         ``stability`` (their evidence, and the open loop for a new vehicle), and for a new
         vehicle ``open_loop`` (the free fall) and ``parameters``.
     """
+    from quadanalysis.stability.loops import loop_margins
     from quadanalysis.stability.open_loop import open_loop_stability
+    from quadanalysis.stability.pid import pid_loop
     from quadanalysis.study import _open_loop_entry, _parameters, _record
 
     changed = _settings(settings, variant)
@@ -111,6 +113,13 @@ def variant_job(settings: Settings, variant: Mapping[str, Any]) -> dict[str, Any
                 out["scenarios"][scenario][name] = _record(runner.run(name, scenario)).to_dict()
             except Exception as error:  # a variant that cannot run is shown, never a crash
                 out["scenarios"][scenario][name] = {"status": "failed", "error": str(error)}
+        if name == "pid":
+            # the claims read the PID loop's stability and poles only: its margins, without
+            # the root locus, Bode and Nyquist data the figures need
+            law = runner.controller("pid")
+            margins = loop_margins(pid_loop(changed.vehicle, law.Kp, law.Ki, law.Kd))
+            out["stability"][name] = margins.to_dict()
+            continue
         evidence = REGISTRY[name].analyse(runner)
         if evidence is not None:
             out["stability"][name] = evidence.to_dict()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -313,7 +314,8 @@ def test_progress_bars_redraw_in_place(capsys, monkeypatch) -> None:
     reporter("coupled")
     err = capsys.readouterr().err
     assert err.count("\r") == 3
-    assert err.endswith("100 %\nquadanalysis: coupled ...\n")
+    # each stage line carries the time since the command started
+    assert re.search(r"100 %\nquadanalysis: \[ *\d+\.\d s\] coupled \.\.\.\n$", err), err
 
 
 # --------------------------------------------------------------------------- one validation

@@ -48,7 +48,8 @@ CONTRACT = {
     ],
     "smc": [
         "sliding_pole",
-        "reaching_time_bound",
+        "reaching_time_exact",
+        "reaching_time_lyapunov_bound",
         "reaching_time_measured",
         "lyapunov_decrease_holds",
     ],
@@ -226,7 +227,8 @@ def test_table_shows_summary_numbers(summary):
         mpc["hessian_condition_number"],
         mpc["paper_condition_number"],
         mpc["lyapunov_min_eigenvalue"],
-        smc["reaching_time_bound"],
+        smc["reaching_time_exact"],
+        smc["reaching_time_lyapunov_bound"],
         smc["reaching_time_measured"],
     ):
         assert format(value, ".4g") in table
@@ -288,8 +290,11 @@ def test_lyapunov_figures(analyses):
     fig = figures.mpc_lyapunov_figure(analyses.mpc)
     assert _by_gid(fig, "lyapunov-V") and _by_gid(fig, "value-function")
     fig = figures.smc_lyapunov_figure(analyses.smc)
+    (exact,) = _by_gid(fig, "reaching-exact")
+    assert exact.get_xdata()[0] == pytest.approx(analyses.smc.reaching_time_exact)
     (bound,) = _by_gid(fig, "reaching-bound")
-    assert bound.get_xdata()[0] == pytest.approx(analyses.smc.reaching_time_bound)
+    smc = analyses.smc
+    assert bound.get_xdata()[0] == pytest.approx(abs(smc.s0) / smc.Ka)
     assert _by_gid(fig, "reaching-measured") and _by_gid(fig, "lyapunov-V")
 
 

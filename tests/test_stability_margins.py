@@ -255,7 +255,10 @@ def test_smc_reaching_time_bound(name):
     # the 1 m climb starts at rest: e0 = 1 m, ė0 = 0, so s0 = c
     assert smc.s0 == pytest.approx(smc.c)
     bound = math.log(1.0 + smc.Kb * smc.s0 / smc.Ka) / smc.Kb
-    assert smc.reaching_time_bound == pytest.approx(bound, rel=1e-12)
+    assert smc.reaching_time_exact == pytest.approx(bound, rel=1e-12)
+    # the Lyapunov bound is what V̇ ≤ −Ka|s| alone guarantees: never shorter than the exact time
+    assert smc.reaching_time_lyapunov_bound == pytest.approx(smc.s0 / smc.Ka, rel=1e-12)
+    assert smc.reaching_time_lyapunov_bound >= smc.reaching_time_exact
     assert smc.reaching_time_measured is not None
     assert abs(smc.reaching_time_measured - bound) <= 2.0 * smc.controller_step
     assert smc.lyapunov_decrease_holds

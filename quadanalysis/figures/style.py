@@ -49,6 +49,8 @@ __all__ = [
 
 #: Resolution of the PNG copies (dots per inch).
 PNG_DPI = 150
+#: zlib level of the PNG copies (1: fast).
+PNG_COMPRESSION = 1
 
 #: Width of every figure, in: the report prints each at the full width of the page's text
 #: (A4 less 15 mm margins: 180 mm, 7.09 in), so text keeps its size in print.
@@ -168,7 +170,10 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
     """
     with style_context():
         png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA))
+        # zlib level 1: encoding at the default level was 40 % of a figure's PNG time, for
+        # files about 10 % smaller
+        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA),
+                    pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
         # The PNG draw ran the layout engine; keep its result for the SVG instead of running
         # the (costly) constrained layout a second time, then restore the engine.
         engine = fig.get_layout_engine()
