@@ -516,6 +516,7 @@ _ASCII_MATH = (
     (re.compile(r">="), "≥"),
     (re.compile(r"!="), "≠"),
     (re.compile(r"(?<![\w.])-(?=\d)"), "−"),
+    (re.compile(r"(?<=[\s=(])-(?=[A-Za-zη(])"), "−"),
     (re.compile(r"(?<=\d) deg\b"), "°"),
     (re.compile(r"\bdt = "), "Δt = "),
     (re.compile(r"\bx'Px\b"), "xᵀPx"),
@@ -523,6 +524,9 @@ _ASCII_MATH = (
     (re.compile(r"V' "), "V̇ "),
     (re.compile(r"\beta\b"), "η"),
     (re.compile(r"\^2\b"), "²"),
+    (re.compile(r"\^3\b"), "³"),
+    (re.compile(r"(?<=\w) (?=m²|s²|m\b/)"), "·"),
+    (re.compile(r"(?<=\bN) (?=m\b)"), "·"),
     (re.compile(r"\bdU1\b"), "δU1"),
 )
 

@@ -129,8 +129,12 @@ def test_files_produced(builds):
     for name in ("report.html", "report.pdf", "results.json"):
         assert (out / name).stat().st_size > 1000
     for number in range(3, 10):
-        for kind in ("svg", "png"):
+        for kind in ("svg", "png", "csv"):
             assert (out / "figures" / f"fig{number}.{kind}").is_file()
+    for number in range(4, 10):
+        for kind in ("svg", "png", "csv"):
+            assert (out / "figures" / f"fig{number}_limited.{kind}").is_file()
+    assert (out / "metrics.csv").stat().st_size > 1000
     for scenario in ("step", "trapezoid", "sine"):
         assert (out / "figures" / f"overlay-{scenario}.png").is_file()
     # nothing left behind by the staging directory
@@ -150,19 +154,57 @@ def test_no_template_syntax_left(html):
         assert token not in html
 
 
-def test_self_contained(page, html):
+def test_self_contained(builds, page, html):
     assert "<script" not in html.lower()
     images = [a for tag, a in page.attrs if tag == "img"]
     assert len(images) >= 10
     for attrs in images:
         assert attrs["src"].startswith("data:image/png;base64,")
+    relative = []
     for tag, attrs in page.attrs:
         for key in ("src", "href"):
             value = attrs.get(key)
-            if value is not None:
-                assert value.startswith(("data:", "#")), (tag, value)
+            if value is not None and not value.startswith(("data:", "#")):
+                # a relative link to a file of this build, never a URL or an absolute path
+                assert "://" not in value and not value.startswith("/"), (tag, value)
+                assert (builds["a"] / value).is_file(), value
+                relative.append(value)
+    assert {"results.json", "metrics.csv", "figures/fig3.csv", "figures/fig9.csv"} <= set(relative)
+    anchors = {a["id"] for _tag, a in page.attrs if "id" in a}
+    for _tag, attrs in page.attrs:
+        if attrs.get("href", "").startswith("#"):
+            assert attrs["href"][1:] in anchors, attrs["href"]
     assert "<style>" in html and "<link" not in html
     assert not re.search(r"url\((?!data:)", html)
+
+
+def test_table_of_contents(page, html, pdf_text):
+    nav = re.search(r"<nav\b[^>]*>(.*?)</nav>", html, re.S)
+    assert nav, "no nav element"
+    targets = re.findall(r'href="#([\w-]+)"', nav.group(1))
+    sections = re.findall(r'<section id="([\w-]+)"', html)
+    assert targets[: len(sections)] == sections
+    # the PDF's contents give each section's page, and the page holds that section
+    first = pdf_text[0]
+    assert re.search(r"Scorecard: the verdicts at a glance\W*\d+", first)
+    claims_page = int(re.search(r"The paper's claims, one by one\W*(\d+)", first).group(1))
+    assert "9. The paper's claims, one by one" in pdf_text[claims_page - 1]
+
+
+def test_scorecard_comes_first(page, html, results):
+    assert html.index('id="scorecard"') < html.index("Fig. 3")
+    assert html.index('id="scorecard"') < html.index('<section id="figures"')
+    rows = page.tables["scorecard-claims"][1:]
+    assert len(rows) == len(results["claims"])
+    for row, claim in zip(rows, results["claims"], strict=True):
+        assert row[1] == claim["verdict"]
+    counts = results["summary"]["verdict_counts"]
+    assert sum(counts.values()) == len(results["claims"])
+    shown = " ".join(" ".join(r) for r in [page.text])
+    for verdict, count in counts.items():
+        assert f"{verdict} {count}" in " ".join(shown.split())
+    assert '<figure id="scorecard">' in html
+    assert "scorecard-numbers" in page.tables
 
 
 def test_paper_figures_in_order_with_captions(page):
@@ -190,13 +232,48 @@ def test_table1_side_by_side(page):
         assert row[4] == "yes"
 
 
-def test_claims_table(page, results):
-    rows = page.tables["claims-table"]
-    assert len(rows) == len(results["claims"]) + 1
+def test_claims_use_the_four_level_scale(results):
+    verdicts = {"reproduced", "partly", "contradicted", "not testable"}
+    assert {c["verdict"] for c in results["claims"]} <= verdicts
     assert len(results["claims"]) >= 10
-    verdicts = {"reproduced", "partly", "not reproduced", "not evaluated"}
-    for row, claim in zip(rows[1:], results["claims"], strict=True):
-        assert row[2] == claim["verdict"] and claim["verdict"] in verdicts
+    (better,) = [c for c in results["claims"] if "much better performance" in c["quote"]]
+    # its errors are 10 and 21 times the PID's: the evidence runs against the claim
+    assert better["verdict"] == "contradicted"
+    failed = [p for p in better["parts"] if p["result"] == "fails"]
+    assert failed and "much better" in failed[0]["says"]
+
+
+def test_claims_are_readable(html, results):
+    """The reader's view of the claims: no slugs, no result paths (they sit in details)."""
+    section = re.search(r'<section id="claims">(.*?)</section>', html, re.S).group(1)
+    visible = re.sub(r"<details>.*?</details>", " ", section, flags=re.S)
+    visible = re.sub(r'(id|href)="[^"]*"', " ", visible)
+    text = " ".join(re.sub(r"<[^>]+>", " ", visible).split())
+    for claim in results["claims"]:
+        assert claim["id"] not in text, claim["id"]
+    for path in ("scenarios.", "stability.", "metrics.", "robustness.summary", "_"):
+        assert path not in text.replace("U1_max", "").replace("h_d", "").replace(
+            "z_d", "").replace("K_mpc", "").replace("k_low", ""), path  # fmt: skip
+    assert section.count("<details>") == len(results["claims"])
+    assert results["claims"][0]["criteria"][0]["expression"] in section  # in the details
+
+
+def test_physical_limits_recorded(results):
+    smc = results["scenarios"]["step"]["smc"]["physical_limits"]
+    assert smc["min_u1"] < 0 and smc["time_below_zero"] > 0 and not smc["within_limits"]
+    for scenario, group in results["limited"]["scenarios"].items():
+        for name, entry in group.items():
+            assert entry["physical_limits"]["within_limits"], (scenario, name)
+    assert set(results["limited"]["scenarios"]["step"]) >= {"pid", "mpc", "smc", "smc-tanh"}
+
+
+def test_appendix_figures_numbered_in_order_of_appearance(page):
+    labels = [c.split(".")[1].strip() for c in page.captions if c.startswith("Fig. ")]
+    for series in ("S", "A", "R", "L"):
+        numbers = [int(x[1:]) for x in labels if re.fullmatch(rf"{series}\d+", x)]
+        assert numbers == sorted(numbers), (series, numbers)
+        if series != "L":
+            assert numbers == list(range(1, len(numbers) + 1)), (series, numbers)
 
 
 def test_parameters_marked_with_origin(page):
@@ -204,7 +281,9 @@ def test_parameters_marked_with_origin(page):
     body = table[1:]
     assert {r[0] for r in body} >= {"m", "g", "l", "Ixx", "b", "d", "U1_max"}
     for row in body:
-        assert row[4].startswith(("from the paper", "our assumption, source:"))
+        assert row[4].startswith(("from the paper", "our assumption"))
+        # the origin is said once: "our assumption: OS4 ...", never twice
+        assert row[4].count("our assumption") == 1, row[4]
 
 
 def test_errata_listed(html):
@@ -472,8 +551,9 @@ def test_every_claim_criterion_reads_keys_the_report_computes(results):
     assert {claim["verdict"] for claim in results["claims"]} <= {
         "reproduced",
         "partly",
-        "not reproduced",
+        "contradicted",
     }
+    assert all(not claim["text_errors"] for claim in results["claims"])
 
 
 def test_quotes_are_shown_without_latex(results, html):
@@ -538,3 +618,82 @@ def test_two_command_line_builds_are_byte_identical(tmp_path):
         assert (outputs[0] / relative).read_bytes() == (outputs[1] / relative).read_bytes(), (
             relative
         )
+
+
+# --------------------------------------------------------------------------------------------
+# proofreading
+# --------------------------------------------------------------------------------------------
+
+#: Slips found in earlier reports; none may come back.
+KNOWN_SLIPS = (
+    'small.".',
+    "with SMC The SMC",
+    "(U1 = 0) (U1 = 0 N)",
+    "our assumption, source: our assumption",
+    "0.001 s and 0.001 s",
+    "Eq. (22): Eq. (22)",
+    "oversho ot",
+    "V' <=",
+    "w -> inf",
+    "Build date",
+    "reaching-time bound",
+)
+
+
+def _reader_text(html: str) -> str:
+    """The report as a reader reads it: no style, code, preformatted text or details, tags
+    removed (inline tags without a space, so that words stay whole)."""
+    body = re.sub(r"<(style|code|pre|details)\b.*?</\1>", " ", html, flags=re.S)
+    body = re.sub(r"</?(a|strong|em|span|sub|sup|code)\b[^>]*>", "", body)
+    body = re.sub(r"<[^>]+>", " \n ", body)
+    import html as html_module
+
+    return html_module.unescape(body)
+
+
+def _prose(html: str) -> list[str]:
+    """The running text: paragraphs, list items, captions, quotes and headings (not cells)."""
+    text = _reader_text(re.sub(r"<table\b.*?</table>", " ", html, flags=re.S))
+    return [" ".join(chunk.split()) for chunk in text.split("\n") if chunk.strip()]
+
+
+def test_no_known_slips(html, pdf_text):
+    text = " ".join(_reader_text(html).split())
+    pdf = " ".join(pdf_text)
+    for slip in KNOWN_SLIPS:
+        assert slip not in text, slip
+        assert slip not in pdf, slip
+
+
+def test_no_doubled_words_or_phrases(html):
+    for chunk in _prose(html):
+        words = re.findall(r"[A-Za-zα-ωΔ]+(?:[’'][a-z]+)?", chunk)
+        for a, b in zip(words, words[1:], strict=False):
+            assert not (a.lower() == b.lower() and len(a) > 1), (a, chunk)
+        # a phrase of two to four words said twice in a row
+        match = re.search(r"\b((?:\w+\W+){1,3}\w+)\W+\1\b", chunk)
+        assert match is None, (match.group(0) if match else None, chunk)
+
+
+def test_no_duplicated_parentheticals(html):
+    text = " ".join(_reader_text(html).split())
+    # "(U1 = 0) (U1 = 0 N)": two brackets in a row that start alike
+    for match in re.finditer(r"\(([^()]{2,})\)\s*\(([^()]{2,})\)", text):
+        first, second = match.group(1), match.group(2)
+        assert first.split()[0] != second.split()[0], match.group(0)
+
+
+def test_no_ascii_mathematics_in_prose(html):
+    for chunk in _prose(html):
+        for ascii_math in ("<=", ">=", "!=", "->", "V'", "^2", " inf ", "-eta", " deg "):
+            assert ascii_math not in f" {chunk} ", (ascii_math, chunk)
+        # a minus sign, not a hyphen, before a number
+        assert not re.search(r"(?<![\w.−-])-\d", chunk), chunk
+
+
+def test_explanations_computed_in_the_run(results):
+    """No typed number survives in an explanation: every one appears among the run's values
+    (checked on the MPC sample time, which a config can change)."""
+    dt = results["stability"]["mpc"]["dt"]
+    text = " ".join(c["explanation"] for c in results["claims"])
+    assert f"Δt = {dt:g} s" in text

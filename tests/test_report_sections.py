@@ -100,15 +100,25 @@ def test_stability_mpc_and_smc(collected, html):
     assert len(tables.tables["stability-mpc-over-alpha"]) == 1 + len(
         mpc["conditioning"]["over_alpha"]
     )
-    assert _row(tables, "stability-smc", "reaching-time bound")[1] == format_number(
-        smc["reaching_time_bound"]
+    assert _row(tables, "stability-smc", "exact nominal reaching time")[1] == format_number(
+        smc["reaching_time_exact"]
+    )
+    assert _row(tables, "stability-smc", "Lyapunov bound")[1] == format_number(
+        smc["reaching_time_lyapunov_bound"]
     )
     assert _row(tables, "stability-smc", "reaching time measured")[1] == format_number(
         smc["reaching_time_measured"]
     )
-    assert "stability-smc-layer" in tables.tables
+    # the margins shown are those of the law the figures simulate
+    assert "stability-smc-law" in tables.tables
+    assert f"Margins of the law the figures simulate ({smc['switching']})" in _text(
+        _section(html, "stability"))  # fmt: skip
+    mismatch = tables.tables["stability-smc-mismatch"][1:]
+    assert len(mismatch) == len(smc["mismatch"]["cases"])
+    assert [r[-1] for r in mismatch] == [
+        "yes" if c["holds"] else "no" for c in smc["mismatch"]["cases"]]  # fmt: skip
     text = _text(_section(html, "stability"))
-    assert "Eq. (22)" in text and "Erratum, eq. (25)" in text
+    assert "Eq. (22) is" in text and "Erratum:" in text and "Eq. (22): Eq. (22)" not in text
 
 
 def test_robustness_rates_and_verdict(collected, html):
@@ -125,11 +135,17 @@ def test_robustness_rates_and_verdict(collected, html):
     expected = f"SMC is the most robust: {format_number(verdict['smc_most_robust'])}."
     assert expected in _text(section)
     comparisons = tables.tables["robustness-comparisons"][1:]
-    assert [r[0] for r in comparisons] == [k.replace("_", " ") for k in verdict["comparisons"]]
-    summary = _text(_section(html, "summary"))
-    assert f"SMC is the most robust: {format_number(verdict['smc_most_robust'])}" in summary
+    assert [r[0] for r in comparisons] == [c["label"] for c in verdict["comparisons"].values()]
+    # the SMC's outcome against each other controller, within the row's tolerance
+    for row, item in zip(comparisons, verdict["comparisons"].values(), strict=True):
+        for other, outcome in item["outcome"].items():
+            assert f"{other.upper()}: {outcome}" in row[-1]
+    summary = _text(_section(html, "scorecard"))
+    assert "Robustness (section 11)" in summary
     for measure in verdict["smc_beaten_on"]:
-        assert measure.replace("_", " ") in summary
+        assert verdict["labels"][measure] in summary
+    coupled = tables.tables["robustness-coupled"]
+    assert any("offset after recovery" in cell for row in coupled[:2] for cell in row)
 
 
 def test_no_raw_dumps(html):
@@ -162,7 +178,7 @@ def test_failed_robustness_shown(collected):
     section = _section(html, "robustness")
     assert "FAILED: the robustness study" in section
     assert "boom &lt;b&gt;" in section and "<b>" not in section
-    assert "no verdict" in _text(_section(html, "summary"))
+    assert "no verdict" in _text(_section(html, "scorecard"))
 
 
 def test_failed_stability_shown(collected):
@@ -186,3 +202,41 @@ def test_missing_keys_render(collected):
     html = _render(collected, strip)
     assert "&lt;i&gt;partial&lt;/i&gt;" in _section(html, "stability")
     assert "FAILED" not in _section(html, "robustness")
+
+
+@pytest.fixture(scope="module")
+def short_dt_claims():
+    """The claims of a study with [mpc] dt = 0.02 (no robustness: the claims that read it
+    are then not testable, the others all computed)."""
+    from quadanalysis.study import run_study
+
+    study = run_study(
+        parse_config(LIGHT_CONFIG + "[mpc]\ndt = 0.02\n[report]\nrobustness = false\n")
+    )
+    return study.to_dict()["claims"]
+
+
+def test_explanations_follow_the_config(collected, short_dt_claims):
+    default = {c["id"]: c for c in collected[0]["claims"]}
+    short = {c["id"]: c for c in short_dt_claims}
+    assert collected[0]["stability"]["mpc"]["dt"] == 0.05
+    for claim in short.values():
+        assert not re.search(r"0\.05\s*s", claim["explanation"]), claim["id"]
+        assert not claim["text_errors"], claim["id"]
+    for key in ("mpc-condition-number", "mpc-step-small-overshoot", "table1-parameters"):
+        assert "0.05 s" in default[key]["explanation"], key
+        assert "0.02 s" in short[key]["explanation"], key
+    # at Δt = 0.02 s the MPC overshoots: the verdict and its explanation follow the run
+    overshoot = short["mpc-step-small-overshoot"]
+    assert overshoot["verdict"] == "reproduced"
+    assert default["mpc-step-small-overshoot"]["verdict"] == "contradicted"
+    from quadanalysis.paper import prose_number
+
+    assert any(prose_number(c["left"]) in overshoot["explanation"]
+               for c in overshoot["criteria"] if c["left"])  # fmt: skip
+    # the rendered report says it too
+    results = copy.deepcopy(collected[0])
+    results["claims"] = short_dt_claims
+    html = report.render_html(results, collected[1])
+    claims_text = _text(_section(html, "claims"))
+    assert not re.search(r"0\.05\s*s", claims_text.split("Criteria as evaluated")[0])

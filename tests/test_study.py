@@ -33,11 +33,12 @@ def counted_study():
     real_analyse = registry.ControllerSpec.analyse
 
     def counting_build(name, params, settings=None, **extra):
-        built.append((name, tuple(sorted((k, repr(v)) for k, v in extra.items()))))
+        options = tuple(sorted((k, repr(v)) for k, v in extra.items()))
+        built.append((name, repr(params), repr(settings), options))
         return real_build(name, params, settings, **extra)
 
     def counting_analyse(self, runner):
-        analysed.append(self.name)
+        analysed.append((self.name, runner))
         return real_analyse(self, runner)
 
     settings = parse_settings(NO_ROBUSTNESS)
@@ -59,17 +60,32 @@ def counted_study():
 
 def test_each_controller_is_built_once_per_distinct_setting(counted_study):
     built = counted_study["built"]
-    assert len(built) == len(set(built)), f"a setting was built twice: {built}"
-    names = [name for name, _ in built]
-    # every controller ran 3 scenarios and its stability analysis, yet was built once
-    assert sorted(names) == sorted(CONTROLLER_NAMES)
-    assert all(count == 1 for count in counted_study["runner"].builds.values())
+    # the sensitivity variants run on runners of their own (on the workers in a report): the
+    # SMC's tanh variant is the practical SMC of the limited runs too, and is built by both
+    duplicates = {entry for entry in built if built.count(entry) > 1}
+    assert all(entry[0] == "smc" and "'tanh'" in repr(entry[3]) for entry in duplicates), duplicates
+    assert all(built.count(entry) == 2 for entry in duplicates)
+    names = [entry[0] for entry in built]
+    # every controller ran 3 scenarios and its stability analysis, yet was built once; the
+    # thrust-limited runs build the MPC with QP bounds and the practical SMC, once each, and the
+    # sensitivity variants their own
+    assert set(names) == set(CONTROLLER_NAMES)
+    runner = counted_study["runner"]
+    assert all(count == 1 for count in runner.builds.values())
+    assert sum(1 for key in runner.builds if key[0] == "pid") == 1
+    assert sum(1 for key in runner.builds if key[0] == "smc") == 2  # sgn and its tanh form
+    assert sum(1 for key in runner.builds if key[0] == "mpc") == 2  # with and without bounds
 
 
 def test_each_analysis_runs_once(counted_study):
-    analysed = counted_study["analysed"]
+    runner = counted_study["runner"]
+    analysed = [name for name, used in counted_study["analysed"] if used is runner]
     assert sorted(analysed) == sorted(n for n, s in REGISTRY.items() if s.analyser)
     assert counted_study["opened"] == [1]
+    # a sensitivity variant analyses only the controller it changes (the MPC for a sample
+    # time, the SMC for a switching function), on its own runner
+    variants = [name for name, used in counted_study["analysed"] if used is not runner]
+    assert set(variants) <= {"mpc", "smc"}
 
 
 def test_every_registered_controller_runs_every_scenario(counted_study):
@@ -105,6 +121,8 @@ def schema():
 def test_results_validate_against_the_schema(results, schema):
     jsonschema.validate(results, schema)
     assert set(results["scenarios"]["step"]) == set(CONTROLLER_NAMES)
+    # every key results.json has is described by the schema (no undocumented additions)
+    assert set(results) <= set(schema["properties"])
     assert results["summary"]["paper_controllers"] == list(PAPER_CONTROLLERS)
 
 
@@ -115,6 +133,11 @@ def test_results_validate_against_the_schema(results, schema):
         lambda r: r["scenarios"]["step"].pop("pid"),
         lambda r: r["scenarios"]["step"]["pid"]["metrics"].update(rmse="small"),
         lambda r: r["claims"][0].update(verdict="mostly"),
+        lambda r: r["claims"][0].update(verdict="not reproduced"),
+        lambda r: r["scenarios"]["step"]["smc"].pop("physical_limits"),
+        lambda r: r["scenarios"]["step"]["smc"]["physical_limits"].update(time_below_zero=-1),
+        lambda r: r["limited"]["scenarios"]["step"].pop("mpc"),
+        lambda r: r["sensitivity"]["rows"][0]["cells"].update(x="maybe"),
         lambda r: r["figures"]["fig4"].update(status="drawn"),
         lambda r: r["provenance"].update(config_hash="xyz"),
         lambda r: r["sections"]["runs"].update(extra=1),

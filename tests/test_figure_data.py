@@ -1,0 +1,37 @@
+"""The plotted series and their CSV (quadanalysis.figures.figure_data)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+import numpy as np
+
+from quadanalysis.figures.figure_data import MAX_POINTS, csv_bytes, envelope, stride
+
+
+def test_stride_keeps_about_max_points():
+    assert stride(10) == 1
+    n = 30001
+    assert math.ceil(n / stride(n)) <= MAX_POINTS
+
+
+def test_envelope_is_the_block_statistics():
+    t = np.arange(200) * 1e-3
+    u = np.where(np.arange(200) % 2 == 0, 1.0, -1.0)
+    times, low, high, mean = envelope(t, u, 1e-3)
+    assert len(times) == 4  # 50 ms windows of 1 ms samples
+    assert np.all(low == -1.0) and np.all(high == 1.0) and np.allclose(mean, 0.0)
+    assert times[0] == np.mean(t[:50])
+
+
+def test_csv_columns_units_and_empty_cells():
+    a = {"t": np.array([0.0, 1.0, 2.0]), "h": np.array([0.0, np.nan, 1.0])}
+    b = {"t": np.array([0.0, 0.5]), "h": np.array([2.0, 3.0]), "u1": np.array([6.0, 7.0])}
+    rows = list(csv.reader(io.StringIO(csv_bytes([("PID", a), ("run, 2", b)]).decode())))
+    assert rows[0] == ["PID: t (s)", "PID: h (m)", "run, 2: t (s)", "run, 2: h (m)",
+                       "run, 2: U1 (N)"]  # fmt: skip
+    assert rows[1] == ["0", "0", "0", "2", "6"]
+    assert rows[2] == ["1", "", "0.5", "3", "7"]  # NaN (after a divergence): an empty cell
+    assert rows[3] == ["2", "1", "", "", ""]  # the shorter series ends in empty cells
