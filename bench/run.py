@@ -3,7 +3,8 @@
 Usage: ``python bench/run.py [--quick] [--only mpc,simulation,...] [--profile] [--json PATH]``
 
 Sections: ``mpc`` (1 MPC step), ``simulation`` (2 single run, 3 batch), ``growth`` (4),
-``end_to_end`` (5), and ``robustness`` when bench/bench_robustness.py is present (it is
+``end_to_end`` (5), ``report`` (6: the report's time against its 10 s target, and whether
+two builds are byte-identical), and ``robustness`` when bench/bench_robustness.py is present (it is
 written separately; its ``run(quick=...)`` result is included as it comes: a Section, a list of
 rows, or a dict with ``rows``). Every figure is a median, min and max over repeated runs after a
 warm-up; comparisons are measured interleaved in the same run.
@@ -41,9 +42,10 @@ SECTIONS = {
     "growth": "bench.bench_growth",
     "end_to_end": "bench.bench_end_to_end",
     "robustness": "bench.bench_robustness",
+    "report": "bench.bench_report",
 }
 #: Run order: the MPC parts last (the MPC module was written alongside these benchmarks).
-ORDER = ("simulation", "end_to_end", "robustness", "growth", "mpc")
+ORDER = ("simulation", "end_to_end", "report", "robustness", "growth", "mpc")
 DEFAULT_JSON = ROOT / "bench" / "results.json"
 
 

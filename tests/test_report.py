@@ -251,11 +251,16 @@ def test_claims_are_readable(html, results):
     text = " ".join(re.sub(r"<[^>]+>", " ", visible).split())
     for claim in results["claims"]:
         assert claim["id"] not in text, claim["id"]
-    for path in ("scenarios.", "stability.", "metrics.", "robustness.summary", "_"):
-        assert path not in text.replace("U1_max", "").replace("h_d", "").replace(
-            "z_d", "").replace("K_mpc", "").replace("k_low", ""), path  # fmt: skip
+    # a results.json path (stability.mpc.dt) or a key (overshoot_pct) is not for the reader
+    assert not re.search(r"\b(scenarios|stability|robustness|metrics|table1)\.\w", text)
+    symbols = ("U1_max", "h_d", "z_d", "K_mpc", "k_low", "K_y", "r_w", "ż_d")
+    for word in re.findall(r"\b\w+_\w+\b", text):
+        assert word in symbols, word
     assert section.count("<details>") == len(results["claims"])
-    assert results["claims"][0]["criteria"][0]["expression"] in section  # in the details
+    import html as html_module
+
+    expression = results["claims"][0]["criteria"][0]["expression"]
+    assert html_module.escape(expression, quote=False) in section  # in the details
 
 
 def test_physical_limits_recorded(results):
@@ -667,9 +672,9 @@ def test_no_known_slips(html, pdf_text):
 
 def test_no_doubled_words_or_phrases(html):
     for chunk in _prose(html):
-        words = re.findall(r"[A-Za-zα-ωΔ]+(?:[’'][a-z]+)?", chunk)
-        for a, b in zip(words, words[1:], strict=False):
-            assert not (a.lower() == b.lower() and len(a) > 1), (a, chunk)
+        # a word said twice in a row ("the the", "it it"), across a comma too
+        match = re.search(r"\b([A-Za-z]{2,})(?:\s+|,\s+)\1\b", chunk, re.I)
+        assert match is None, (match.group(0) if match else None, chunk)
         # a phrase of two to four words said twice in a row
         match = re.search(r"\b((?:\w+\W+){1,3}\w+)\W+\1\b", chunk)
         assert match is None, (match.group(0) if match else None, chunk)

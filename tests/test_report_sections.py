@@ -14,7 +14,7 @@ from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
 import quadanalysis.provenance as provenance_module
 from quadanalysis import report
 from quadanalysis.config import parse_config
-from quadanalysis.report import format_number
+from quadanalysis.report import format_number, prose_math
 
 CONTROLLERS = ("pid", "mpc", "smc")
 
@@ -73,7 +73,7 @@ def test_stability_pid_margins(collected, html):
     assert format_number(pid["gain_margin_lower_crossover_rad_s"]) in lower[3]
     upper = _row(tables, "stability-pid", "upper gain margin")
     if pid["gain_margin_upper_db"] is None:
-        assert upper[1] == "∞" and pid["gain_margin_upper_reason"] in upper[3]
+        assert upper[1] == "∞" and prose_math(pid["gain_margin_upper_reason"]) in upper[3]
     assert _row(tables, "stability-pid", "disk margin")[1] == format_number(pid["disk_margin"])
     assert (
         format_number(pid["stable_gain_range"][0])
@@ -144,8 +144,12 @@ def test_robustness_rates_and_verdict(collected, html):
     assert "Robustness (section 11)" in summary
     for measure in verdict["smc_beaten_on"]:
         assert verdict["labels"][measure] in summary
-    coupled = tables.tables["robustness-coupled"]
-    assert any("offset after recovery" in cell for row in coupled[:2] for cell in row)
+    offsets = tables.tables["robustness-offsets"][1:]
+    cases = list(rb["coupled"]["cases"])
+    assert len(offsets) == len(cases)
+    smc = rb["coupled"]["smc"][cases[-1]]
+    assert offsets[-1][3].startswith(format_number(1000 * smc["offset_after_recovery"]))
+    assert "offset after recovery" in _text(section)
 
 
 def test_no_raw_dumps(html):
@@ -154,7 +158,7 @@ def test_no_raw_dumps(html):
                 "listed in results.json", "first_failure"):  # fmt: skip
         assert raw not in stability and raw not in robustness, raw
     assert _tables(stability).rows <= 80
-    assert _tables(robustness).rows <= 70
+    assert _tables(robustness).rows <= 80  # the verdict's rows: one per measure and case
     assert "results.json" in _text(stability) and "results.json" in _text(robustness)
 
 
@@ -232,8 +236,8 @@ def test_explanations_follow_the_config(collected, short_dt_claims):
     assert default["mpc-step-small-overshoot"]["verdict"] == "contradicted"
     from quadanalysis.paper import prose_number
 
-    assert any(prose_number(c["left"]) in overshoot["explanation"]
-               for c in overshoot["criteria"] if c["left"])  # fmt: skip
+    (measured,) = overshoot["criteria"][0]["values"].values()
+    assert measured > 0 and prose_number(measured) in overshoot["explanation"]
     # the rendered report says it too
     results = copy.deepcopy(collected[0])
     results["claims"] = short_dt_claims

@@ -233,13 +233,13 @@ def _theory(runner: Runner) -> dict[str, Any]:
         "pid_mass_bound": pid.Kd * pid.Kp / pid.Ki,
         "pid_motor_lag_bound": (pid.Kp * pid.Kd - pid.Ki * m) / pid.Kp**2,
         "notes": {
-            "thrust_capacity_force": "N: largest constant force any controller can hold "
-            "against with 0 <= U1 <= U1_max (U1_max - m g)",
-            "thrust_capacity_mass_ratio": "m'/m above which hover needs more than U1_max",
+            "thrust_capacity_force": "N: the largest constant force any controller can hold "
+            "against with 0 ≤ U1 ≤ U1_max (U1_max − m g)",
+            "thrust_capacity_mass_ratio": "m′/m above which hover needs more than U1_max",
             "smc_disturbance_force": "N: |F| < Ka m keeps the sliding mode (unsaturated)",
-            "smc_mass_ratio": "m'/m < (Ka + g)/g keeps the sliding mode at rest (unsaturated)",
-            "pid_mass_bound": "kg: m' < Kd Kp / Ki (Hurwitz)",
-            "pid_motor_lag_bound": "s: tau < (Kp Kd - Ki m)/Kp^2 (Routh)",
+            "smc_mass_ratio": "m′/m < (Ka + g)/g keeps the sliding mode at rest (unsaturated)",
+            "pid_mass_bound": "kg: m′ < Kd Kp/Ki (Hurwitz)",
+            "pid_motor_lag_bound": "s: τ < (Kp Kd − Ki m)/Kp² (Routh)",
         },
     }
 
@@ -334,7 +334,7 @@ def _comparison_label(key: str) -> str:
         side = {"below": " (below nominal)", "above": " (above nominal)"}.get(words[-1], "")
         return f"the first failure along the {words[1].replace('_', '-')} sweep{side}"
     if words[0] == "coupled":
-        rest = " ".join(words[1:])
+        rest = " ".join(words[1:]).replace(" deg", "°")
         for measure in ("tilt-induced altitude loss", "offset after recovery"):
             if rest.endswith(measure):
                 case = rest[: -len(measure)].strip()
@@ -440,6 +440,7 @@ def robustness_verdict(data: dict[str, Any]) -> dict[str, Any]:
         "comparisons": _jsonable(comparisons),
         "cost": cost,
         "tolerance_rules": dict(TOLERANCE_RULES),
+        "offset_window": OFFSET_WINDOW,
         "labels": {key: item["label"] for key, item in comparisons.items()},
         "rule": "SMC is the most robust when neither other controller of the paper beats it on "
         "any measure by more than the measure's tolerance (differences within it are ties) "

@@ -1,0 +1,117 @@
+"""The report build: wall and CPU time of ``quadanalysis report``, against the ≤ 10 s target,
+with the two builds compared byte for byte, and the time of each stage.
+
+``quadanalysis report --out <tmpdir> --quiet`` runs as a subprocess, as a user runs it, from a
+fresh output directory each time; its CPU time is that of the process and the worker
+processes it waits for (``RUSAGE_CHILDREN``). Every file of the builds must be byte-identical
+(PASS/MISS). One more build in this process records when each stage starts (the progress
+lines the command prints on a terminal), to show where the time goes.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from bench.common import Row, Section, Stats
+
+SECTION = "6 report"
+REPORT_TARGET_S = 10.0
+
+
+def _script() -> str:
+    return str(Path(sys.executable).parent / "quadanalysis")
+
+
+def _files(directory: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(directory).as_posix(): p.read_bytes()
+        for p in sorted(directory.rglob("*"))
+        if p.is_file()
+    }
+
+
+def timed_builds(repeats: int) -> tuple[list[float], list[float], list[dict[str, bytes]], str]:
+    """Wall (s), CPU (s) and the files of ``repeats`` builds; an error text if one failed."""
+    walls, cpus, outputs = [], [], []
+    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="qa-bench-report-") as tmp:
+            out = Path(tmp) / "report"
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            start = time.perf_counter()
+            done = subprocess.run([_script(), "report", "--out", str(out), "--quiet"],
+                                  capture_output=True, text=True, env=env)  # fmt: skip
+            walls.append(time.perf_counter() - start)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(
+                (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+            )
+            if done.returncode != 0:
+                return walls, cpus, outputs, (done.stderr or done.stdout).strip()[-300:]
+            outputs.append(_files(out))
+    return walls, cpus, outputs, ""
+
+
+def stage_times() -> dict[str, float]:
+    """Seconds from the start of an in-process build to each stage (the progress lines)."""
+    from quadanalysis.report import build_report
+    from quadanalysis.settings import load_settings
+
+    marks: dict[str, float] = {}
+    start = time.perf_counter()
+
+    def progress(step: str) -> None:
+        marks.setdefault(step, time.perf_counter() - start)
+
+    with tempfile.TemporaryDirectory(prefix="qa-bench-stages-") as tmp:
+        build_report(load_settings(None), Path(tmp) / "report", progress=progress)
+    marks["done"] = time.perf_counter() - start
+    return marks
+
+
+def run(quick: bool = False) -> Section:
+    repeats = 2 if quick else 3
+    walls, cpus, outputs, error = timed_builds(repeats)
+    rows: list[Row] = []
+    if error:
+        rows.append(Row(SECTION, "quadanalysis report (subprocess, wall)", None,
+                        status="FAILED", note=error[:200]))  # fmt: skip
+        return Section("Report", rows, {"error": error})
+    wall, cpu = Stats.of(walls, "s"), Stats.of(cpus, "s")
+    rows.append(Row(SECTION, "quadanalysis report (subprocess, wall)", wall,
+                    ("<=", REPORT_TARGET_S),
+                    note=f"{os.cpu_count()} cores; CPU of the process and its workers "
+                    f"{cpu.median:.1f} s (median)"))  # fmt: skip
+    rows.append(Row(SECTION, "quadanalysis report, CPU time (process and workers)", cpu))
+    identical = all(o == outputs[0] for o in outputs[1:]) and len(outputs) > 1
+    differing = sorted({name for o in outputs[1:] for name in set(o) | set(outputs[0])
+                        if o.get(name) != outputs[0].get(name)})  # fmt: skip
+    rows.append(Row(SECTION, f"{len(outputs)} builds byte-identical ({len(outputs[0])} files)",
+                    None, status="PASS" if identical else "MISS",
+                    note="" if identical else "differ: " + ", ".join(differing[:5])))  # fmt: skip
+    details: dict[str, Any] = {"wall": wall, "cpu": cpu, "files": sorted(outputs[0])}
+    if not quick:
+        marks = stage_times()
+        details["stages_s"] = marks
+        previous = 0.0
+        slowest = []
+        for step, at in marks.items():
+            slowest.append((at - previous, step))
+            previous = at
+        slowest.sort(reverse=True)
+        rows.append(Row(SECTION, "stages (in-process build): slowest", None,
+                        note="; ".join(f"before '{s}' {d:.1f} s" for d, s in slowest[:4])))  # fmt: skip
+    return Section("Report", rows, details)
+
+
+if __name__ == "__main__":
+    section = run(quick="--quick" in sys.argv)
+    for row in section.rows:
+        print(row.to_dict())
