@@ -186,7 +186,13 @@ def _stability_rows(summary: Mapping[str, Any]) -> list[tuple[str, str, str, str
         margins = smc["boundary_layer_margins"]
         rows += [
             ("SMC", "sliding pole", _num(smc["sliding_pole"]), "1/s"),
-            ("SMC", "reaching-time bound", _num(smc["reaching_time_bound"]), "s"),
+            ("SMC", "exact nominal reaching time", _num(smc.get("reaching_time_exact")), "s"),
+            (
+                "SMC",
+                "Lyapunov bound |s0|/Ka",
+                _num(smc.get("reaching_time_lyapunov_bound")),
+                "s",
+            ),
             ("SMC", "reaching time measured", _num(smc["reaching_time_measured"]), "s"),
             ("SMC", "V' <= -Ka|s| until reaching", _num(smc["lyapunov_decrease_holds"]), ""),
             ("SMC", "boundary-layer poles", _pair_text(smc["boundary_layer_poles"]), "1/s"),
