@@ -600,7 +600,8 @@ def coupled_offsets(coupled: dict[str, Any]) -> dict[str, Any]:
     error alone (drift then None).
     """
     for name, cases in coupled.items():
-        if name in ("cases", "attitude", "recovery_band", "duration") or not isinstance(
+        skipped = ("cases", "attitude", "recovery_band", "duration", "kinematics")
+        if name in skipped or not isinstance(
                 cases, dict):  # fmt: skip
             continue
         for entry in cases.values():
