@@ -51,6 +51,11 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
     "control_energy": ("N^2 s", "integral of (U1 - m g)^2"),
     "control_total_variation": ("N", "sum of |dU1| over the samples (chattering)"),
     "time_at_limit": ("s", "time spent at a thrust limit"),
+    "final_error": ("m", "mean of h - h_d over the last 5 % of the run"),
+    "final_error_window_start": ("s", "start of the final-error window"),
+    "final_error_window_end": ("s", "end of the final-error window"),
+    "final_error_drift": ("m", "change of h - h_d over the final-error window"),
+    "rmse_after_lag": ("m", "RMS error once the reference is shifted by the lag"),
 }
 
 #: Metrics of an open-loop run (``simulate --controller open-loop``): key → (unit, meaning).

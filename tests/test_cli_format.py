@@ -55,7 +55,8 @@ def test_stability_table_has_a_unit_on_every_value(stability_summary) -> None:
         ("PID", "closed-loop poles"): "1/s",
         ("MPC", "dt"): "s",
         ("MPC", "spectral radius"): "1",
-        ("SMC", "reaching-time bound"): "s",
+        ("SMC", "exact nominal reaching time"): "s",
+        ("SMC", "Lyapunov bound |s0|/Ka"): "s",
         ("LQR", "phase margin"): "deg",
     }
     for key, unit in expected_units.items():
