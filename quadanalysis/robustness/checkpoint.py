@@ -116,7 +116,9 @@ def _write_atomic(path: Path, write: Any) -> None:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    text = json.dumps(data, indent=1, sort_keys=True, allow_nan=False)
+    # key order kept: a resumed part must read back exactly as it was computed (the verdict
+    # lists its comparisons in the order of the sweeps)
+    text = json.dumps(data, indent=1, allow_nan=False)
     _write_atomic(path, lambda stream: stream.write(text.encode("utf-8")))
 
 
