@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import signal
 import sys
 import threading
@@ -88,6 +89,13 @@ def handle_signals() -> Iterator[None]:
 
     Only in the main thread (elsewhere Python cannot install handlers; nothing changes).
     The previous handlers are restored on leaving.
+
+    A signal sent to the process may be delivered to any of its threads that does not block
+    it (numpy's BLAS threads, a queue's feeder thread); Python then runs the handler only when
+    the main thread next runs Python code — never, while it waits on a lock (a
+    ``future.result()``). A watcher thread, woken through ``signal.set_wakeup_fd``, sends the
+    first such signal on to the main thread itself (``pthread_kill``), which interrupts the
+    wait.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -101,12 +109,81 @@ def handle_signals() -> Iterator[None]:
             previous[signum] = signal.signal(signum, handler)
         except (OSError, ValueError):  # pragma: no cover - not settable here
             pass
+    watcher = _Watcher()
     try:
         yield
     finally:
+        watcher.close()
         for signum, old in previous.items():
             signal.signal(signum, old)
         _active = None
+
+
+class _Watcher:
+    """Forwards the first handled signal to the main thread (:func:`handle_signals`)."""
+
+    def __init__(self) -> None:
+        self.previous_fd: int | None = None
+        self.thread: threading.Thread | None = None
+        self.read_fd, self.write_fd = os.pipe()
+        os.set_blocking(self.write_fd, False)
+        try:
+            self.previous_fd = signal.set_wakeup_fd(self.write_fd, warn_on_full_buffer=False)
+        except (ValueError, OSError):  # pragma: no cover - not the main thread, or no pipes
+            self._close_pipe()
+            return
+        main = threading.main_thread().ident
+        with critical_section():  # the watcher itself must never be the one signalled
+            self.thread = threading.Thread(
+                target=self._run, args=(main,), name="quadanalysis-signals", daemon=True
+            )
+            self.thread.start()
+
+    def _run(self, main: int) -> None:
+        while True:
+            try:
+                data = os.read(self.read_fd, 64)
+            except OSError:
+                return
+            if not data:
+                return  # closed
+            for signum in data:
+                if signum in HANDLED_SIGNALS:
+                    # Once: the main thread's own delivery writes here too, and the handler
+                    # ignores every signal after the first.
+                    try:
+                        signal.pthread_kill(main, signum)
+                    except (OSError, ProcessLookupError):
+                        pass
+                    return
+
+    def close(self) -> None:
+        if self.previous_fd is not None:
+            try:
+                signal.set_wakeup_fd(self.previous_fd)
+            except (ValueError, OSError):  # pragma: no cover
+                pass
+            self.previous_fd = None
+        # The writing end first: the watcher reads end-of-file and returns (or has already
+        # forwarded a signal, which the handler, still installed, then ignores).
+        for name in ("write_fd", "read_fd"):
+            fd = getattr(self, name)
+            if name == "read_fd" and self.thread is not None:
+                self.thread.join(timeout=1.0)
+            if fd >= 0:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            setattr(self, name, -1)
+
+    def _close_pipe(self) -> None:
+        for fd in (self.write_fd, self.read_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.write_fd = self.read_fd = -1
 
 
 @contextmanager

@@ -329,6 +329,42 @@ def test_signal_ends_busy_workers_at_once(tmp_path, stand_in, signum):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "stand_in.py"]
 
 
+def _tgkill():
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).tgkill
+    except (OSError, AttributeError):
+        return None
+
+
+@pytest.mark.skipif(_tgkill() is None, reason="needs Linux tgkill")
+def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_in):
+    # The kernel may hand a process's signal to any thread not blocking it (BLAS threads):
+    # the main thread, waiting on a worker's result, must still be interrupted.
+    out = tmp_path / "out"
+    old = _build(stand_in, out, "old")
+    process = _start(stand_in, "busy", out)
+    try:
+        assert "workers busy" in process.stderr.readline()
+        candidates = []
+        for tid in os.listdir(f"/proc/{process.pid}/task"):
+            with open(f"/proc/{process.pid}/task/{tid}/status") as stream:
+                blocked = next(int(line.split()[1], 16) for line in stream
+                               if line.startswith("SigBlk"))  # fmt: skip
+            if int(tid) != process.pid and not blocked & (1 << (signal.SIGTERM - 1)):
+                candidates.append(int(tid))
+        if not candidates:
+            pytest.skip("no thread besides the main one takes SIGTERM here")
+        assert _tgkill()(process.pid, candidates[0], int(signal.SIGTERM)) == 0
+        status = process.wait(timeout=30)
+        err = process.stderr.read()
+    finally:
+        process.kill()
+    assert status == 143 and err.splitlines() == ["quadanalysis: interrupted by SIGTERM"]
+    assert _survivors(process.pid) == [] and _snapshot(out) == old
+
+
 def test_sigterm_during_a_real_report(tmp_path, stand_in):
     """The real computation: SIGTERM while the robustness campaign runs on the workers."""
     out = tmp_path / "out"
