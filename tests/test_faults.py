@@ -122,20 +122,25 @@ def test_resource_estimates_over_the_budget_are_refused_quickly(tmp_path, args, 
     assert sorted(p.name for p in tmp_path.iterdir()) == (["c.toml"] if config else [])
 
 
-def test_the_budget_can_be_raised_and_lowered(tmp_path):
+def test_the_budget_can_be_raised_and_lowered(capfd, monkeypatch, tmp_path):
     # lowered: the default simulate no longer fits; the line names the variable
-    done = cli("simulate", "--controller", "pid", env=_env(QUADANALYSIS_MEMORY_BUDGET="1 MB"))
-    assert done.returncode == 2
-    assert "QUADANALYSIS_MEMORY_BUDGET" in _one_error_line(done)
+    monkeypatch.setenv("QUADANALYSIS_MEMORY_BUDGET", "1 MB")
+    status, err = _run(capfd, "simulate", "--controller", "pid")
+    assert status == 2 and len(err.splitlines()) == 1 and "QUADANALYSIS_MEMORY_BUDGET" in err
+    monkeypatch.delenv("QUADANALYSIS_MEMORY_BUDGET")
     (tmp_path / "c.toml").write_text('[limits]\nmemory = "1MB"\n')
-    done = cli("simulate", "--controller", "pid", "--config", str(tmp_path / "c.toml"))
-    assert done.returncode == 2 and "[limits] memory" in _one_error_line(done)
+    status, err = _run(
+        capfd, "simulate", "--controller", "pid", "--config", str(tmp_path / "c.toml")
+    )
+    assert status == 2 and "[limits] memory" in err
     # raised: a 100 s run (1e5 records, about 100 MB by the estimate) refused at 50 MB runs
     args = ["simulate", "--controller", "open-loop", "--thrust", "6.4", "--duration", "100"]
-    small = cli(*args, env=_env(QUADANALYSIS_MEMORY_BUDGET="50 MB"))
-    assert small.returncode == 2 and "--duration=100" in _one_error_line(small)
-    big = cli(*args, env=_env(QUADANALYSIS_MEMORY_BUDGET="1 GB"))
-    assert big.returncode == 0, big.stderr
+    monkeypatch.setenv("QUADANALYSIS_MEMORY_BUDGET", "50 MB")
+    status, err = _run(capfd, *args)
+    assert status == 2 and "--duration=100" in err and len(err.splitlines()) == 1
+    monkeypatch.setenv("QUADANALYSIS_MEMORY_BUDGET", "1 GB")
+    status, err = _run(capfd, *args)
+    assert status == 0, err
 
 
 @pytest.mark.parametrize(
