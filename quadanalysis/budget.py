@@ -538,17 +538,23 @@ def _campaign_parts(settings: Any, samples: int, samples_field: tuple[str, Any, 
         )
         / n
     )
+    monte_carlo = batch_part(
+        "the Monte-Carlo runs",
+        float(samples) * n,
+        rs.duration,
+        step,
+        rs.record_step,
+        cost,
+        [samples_field, *common],
+    )
+    # The draws run in chunks (quadanalysis.robustness.chunks): a process holds one chunk's
+    # traces at a time (at most 2000 draws by default) and keeps per-draw metrics only, about
+    # 40 bytes a draw plus 55 a draw and controller.
+    chunk = float(min(samples, rs.chunk_size or 2000))
+    monte_carlo.memory = monte_carlo.memory * chunk / float(samples)
     parts = [
-        batch_part(
-            "the Monte-Carlo runs",
-            float(samples) * n,
-            rs.duration,
-            step,
-            rs.record_step,
-            cost,
-            [samples_field, *common],
-        ),  # fmt: skip
-        Part("the drawn parameters", float(samples) * 12 * 8, 0.0, [samples_field]),
+        monte_carlo,
+        Part("the per-draw metrics", float(samples) * (40 + 55 * n), 0.0, [samples_field]),
     ]
     sweep_field = ("[robustness] sweep_points", rs.sweep_points, "")
     sweep_fields = [sweep_field] if _given(settings, "robustness", "sweep_points") else []

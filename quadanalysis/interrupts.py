@@ -234,8 +234,8 @@ def worker_initializer() -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, HANDLED_SIGNALS)
 
 
-def start_process_pool(max_workers: int) -> Any:
-    """A ``ProcessPoolExecutor`` of ``max_workers`` spawned workers, all started now.
+def start_process_pool(max_workers: int, method: str = "spawn") -> Any:
+    """A ``ProcessPoolExecutor`` of ``max_workers`` workers (start ``method``), all started now.
 
     The workers are started with the handled signals blocked (:func:`critical_section`):
     an interrupt can then not fall between starting a worker and registering it (which
@@ -251,7 +251,7 @@ def start_process_pool(max_workers: int) -> Any:
         with critical_section():
             pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=max_workers,
-                mp_context=multiprocessing.get_context("spawn"),
+                mp_context=multiprocessing.get_context(method),
                 initializer=worker_initializer,
             )
             launch = getattr(pool, "_launch_processes", None)

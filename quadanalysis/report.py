@@ -15,17 +15,20 @@ from __future__ import annotations
 import base64
 import concurrent.futures
 import math
+import multiprocessing
 import os
+import re
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from quadanalysis import formatting
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.figures.study_figures import (
     FIGURE_MANIFEST,
+    LIMITED_MANIFEST,
     ROBUSTNESS_FIGURE_TITLES,
+    SCORECARD_FIGURE,
     SUPPLEMENTARY_FIGURES,
     FigureSpec,
     controller_figures,
@@ -33,17 +36,20 @@ from quadanalysis.figures.study_figures import (
 )
 from quadanalysis.figures.style import figure_bytes
 from quadanalysis.interrupts import start_process_pool, stop_workers
+from quadanalysis.paper import prose_number
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
 from quadanalysis.publish import OutputDirectory
 from quadanalysis.settings import Settings
 from quadanalysis.simulate import dumps_strict
 from quadanalysis.study import ROBUSTNESS_HIDDEN_KEYS, RUN_SCENARIOS, Study, error_text, run_study
+from quadanalysis.verdicts import PART_RULES, VERDICT_RULES, VERDICTS
 
 __all__ = [
     "ReportError",
     "PDFBackendError",
     "FigureSpec",
     "FIGURE_MANIFEST",
+    "LIMITED_MANIFEST",
     "SUPPLEMENTARY_FIGURES",
     "TABLE_MANIFEST",
     "PDF_INSTALL_ADVICE",
@@ -56,6 +62,7 @@ __all__ = [
     "collect",
     "draw_figures",
     "results_data",
+    "metrics_csv",
     "render_html",
     "render_pdf",
     "build_report",
@@ -100,7 +107,7 @@ METRIC_COLUMNS: dict[str, dict[str, tuple[str, str]]] = {
         "rise_time": ("rise time 10–90 %", "s"),
         "settling_time": ("settling time (2 %)", "s"),
         "overshoot_pct": ("overshoot", "%"),
-        "steady_state_error": ("steady-state error", "m"),
+        "final_error": ("final error h − h_d", "m"),
         "iae": ("IAE", "m·s"),
         "ise": ("ISE", "m²·s"),
         "peak_thrust": ("peak U1", "N"),
@@ -108,8 +115,9 @@ METRIC_COLUMNS: dict[str, dict[str, tuple[str, str]]] = {
     },
     "tracking": {
         "rmse": ("RMS error", "m"),
-        "max_abs_error": ("max |error|", "m"),
+        "max_abs_error": ("max |h − h_d|", "m"),
         "lag": ("lag", "s"),
+        "final_error": ("final error h − h_d", "m"),
         "iae": ("IAE", "m·s"),
         "ise": ("ISE", "m²·s"),
         "peak_thrust": ("peak U1", "N"),
@@ -119,8 +127,8 @@ METRIC_COLUMNS: dict[str, dict[str, tuple[str, str]]] = {
 
 #: The figures of merit quoted under each paper figure ("what we measured").
 MEASURED_KEYS: dict[str, tuple[str, ...]] = {
-    "step": ("rise_time", "settling_time", "overshoot_pct", "steady_state_error", "peak_thrust"),
-    "tracking": ("rmse", "max_abs_error", "lag", "peak_thrust"),
+    "step": ("rise_time", "settling_time", "overshoot_pct", "final_error", "peak_thrust"),
+    "tracking": ("rmse", "max_abs_error", "lag", "final_error", "peak_thrust"),
 }
 
 FIGURE_FILE_KINDS: tuple[str, ...] = ("svg", "png")
@@ -134,6 +142,9 @@ FIGURE_FILE_KINDS: tuple[str, ...] = ("svg", "png")
 def format_number(value: Any, digits: int = 4) -> str:
     """Stable text for a number: ``digits`` significant digits; None, NaN → "—".
 
+    The package's one formatter, :func:`quadanalysis.formatting.format_number`, in its
+    unicode style.
+
     Parameters
     ----------
     value : float, int, bool, None or str
@@ -145,23 +156,7 @@ def format_number(value: Any, digits: int = 4) -> str:
     str
         ``True``/``False`` → "yes"/"no", integers exactly, ±inf → "∞"/"−∞", strings unchanged.
     """
-    if value is None:
-        return "—"
-    if isinstance(value, bool | np.bool_):
-        return "yes" if value else "no"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        value = float(value)
-        if math.isnan(value):
-            return "—"
-        if math.isinf(value):
-            return "∞" if value > 0 else "−∞"
-        if value == 0.0:
-            return "0"
-        text = format(value, f".{digits}g")
-        return text.replace("-", "−") if text.startswith("-") else text
-    return str(value)
+    return formatting.format_number(value, digits)
 
 
 _COMPLEX_HINTS = ("pole", "zero", "eigenvalue", "root")
@@ -185,23 +180,7 @@ def value_text(value: Any, key: str = "") -> str:
     if isinstance(value, list | tuple):
         complex_hint = any(h in str(key).lower() for h in _COMPLEX_HINTS)
         if complex_hint and value and all(_is_pair(x) for x in value):
-            parts, skip = [], False
-            for index, (re_part, im_part) in enumerate(value):
-                if skip:
-                    skip = False
-                    continue
-                if im_part in (0, 0.0, None):
-                    parts.append(format_number(re_part))
-                    continue
-                following = value[index + 1] if index + 1 < len(value) else None
-                if following is not None and math.isclose(following[0], re_part) and \
-                        math.isclose(following[1], -im_part):  # fmt: skip
-                    parts.append(f"{format_number(re_part)} ± {format_number(abs(im_part))}j")
-                    skip = True
-                else:
-                    sign = "+" if im_part >= 0 else "−"
-                    parts.append(f"{format_number(re_part)} {sign} {format_number(abs(im_part))}j")
-            return ", ".join(parts)
+            return formatting.format_complex_pairs(value)
         if len(value) > _LONG_LIST and all(_is_number(x) or x is None for x in value):
             finite = [float(x) for x in value if _is_number(x) and math.isfinite(float(x))]
             span = (f" from {format_number(min(finite))} to {format_number(max(finite))}"
@@ -252,6 +231,7 @@ class _FigureRendering:
         self.executor = executor
         self.entries: dict[str, Any] = {}
         self.images: dict[str, dict[str, bytes]] = {}
+        self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
 
     def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
@@ -276,6 +256,12 @@ class _FigureRendering:
                 entry.update(status="failed", error=error_text(error))
                 continue
             entry["files"] = {kind: f"figures/{planned.key}.{kind}" for kind in FIGURE_FILE_KINDS}
+            if planned.table is not None:
+                try:
+                    self.tables[planned.key] = planned.table()
+                    entry["files"]["csv"] = f"figures/{planned.key}.csv"
+                except Exception as error:  # the figure stands without its data file
+                    entry["notes"].append(f"Its data file could not be written: {error}")
 
     def finish(self, order: list[str]) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
         for key, future in self.pending.items():
@@ -284,6 +270,9 @@ class _FigureRendering:
             except Exception as error:
                 self.entries[key].update(status="failed", error=error_text(error), files={})
         self.pending.clear()
+        for key, table in self.tables.items():
+            if key in self.images:
+                self.images[key]["csv"] = table
         entries = {key: self.entries[key] for key in order}
         return entries, {key: self.images[key] for key in sorted(self.images)}
 
@@ -305,7 +294,8 @@ def draw_figures(
         Figure key → label, caption, status, error, notes, files (``results.json``
         ``figures``), in order of appearance.
     images : dict
-        Figure key → ``{"svg": bytes, "png": bytes}`` for every figure drawn.
+        Figure key → ``{"svg": bytes, "png": bytes}`` for every figure drawn, with
+        ``"csv"`` (the plotted series) for the figures of runs.
     """
     rendering = _FigureRendering(executor)
     planned = plan_figures(study)
@@ -333,12 +323,74 @@ def results_data(study: Study, figure_entries: dict[str, Any]) -> dict[str, Any]
     return data
 
 
+def metrics_csv(results: dict[str, Any]) -> bytes:
+    """``metrics.csv``: one row per run of the scenarios (paper settings, then with thrust
+    limits), the metrics and the physical limits as columns, units in the headers.
+
+    Parameters
+    ----------
+    results : dict
+        ``results.json`` (:func:`results_data`).
+
+    Returns
+    -------
+    bytes
+        UTF-8 CSV; empty cells where a value is undefined (NaN, null) or a run failed.
+    """
+    rows: list[tuple[str, str, str, dict[str, Any]]] = []
+    for setting, scenarios in (
+        ("paper (no thrust limits)", results.get("scenarios") or {}),
+        ("0 <= U1 <= U1_max", ((results.get("limited") or {}).get("scenarios") or {})),
+    ):
+        for scenario, group in scenarios.items():
+            for name, entry in group.items():
+                rows.append((setting, scenario, name, entry))
+    metric_keys = sorted({k for *_, e in rows for k in (e.get("metrics") or {})})
+    limit_keys = sorted({k for *_, e in rows for k in (e.get("physical_limits") or {})})
+    units = {**{k: v[1] for kind in METRIC_COLUMNS.values() for k, v in kind.items()},
+             **_LIMIT_UNITS}  # fmt: skip
+    header = ["setting", "scenario", "controller", "status", "diverged"]
+    header += [f"{k} ({units[k]})" if units.get(k) else k for k in metric_keys]
+    header += [f"{k} ({units[k]})" if units.get(k) else k for k in limit_keys]
+    lines = [",".join(header)]
+    for setting, scenario, name, entry in rows:
+        metrics = entry.get("metrics") or {}
+        limits = entry.get("physical_limits") or {}
+        cells = [setting, scenario, name, str(entry.get("status")), _cell(entry.get("diverged"))]
+        cells += [_cell(metrics.get(k)) for k in metric_keys]
+        cells += [_cell(limits.get(k)) for k in limit_keys]
+        lines.append(",".join(cells))
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+_LIMIT_UNITS = {
+    "min_u1": "N", "max_u1": "N", "u1_max": "N", "time_below_zero": "s",
+    "time_above_u1_max": "s", "time_negative_rotor_speed_squared": "s",
+    "min_rotor_speed_squared": "rad^2/s^2", "duration": "s", "settling_time": "s",
+    "rise_time": "s", "final_error_window_start": "s", "final_error_window_end": "s",
+    "final_error_drift": "m", "rmse_after_lag": "m", "peak": "m", "peak_time": "s",
+}  # fmt: skip
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return format(value, ".10g") if math.isfinite(value) else ""
+    return str(value)
+
+
 def _start_pool() -> concurrent.futures.Executor | None:
     """Two worker processes: the robustness campaign runs on one while this process simulates,
     and the figures are rendered on both. None (everything in this process) if none can be
     started."""
+    # fork where the platform has it: the workers then start with every module this process
+    # has imported (about 1.5 s of CPU each with spawn); spawn elsewhere
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     try:
-        return start_process_pool(2)
+        return start_process_pool(2, method)
     except (OSError, RuntimeError, ImportError):
         return None
 
@@ -418,7 +470,66 @@ def _environment():
     env.tests["finite"] = _finite
     env.filters["plain"] = _plain_name
     env.filters["value_text"] = value_text
+    env.filters["prose_math"] = prose_math
+    env.filters["percent"] = lambda v: (
+        prose_number(100.0 * v) + " %" if _finite(v) else format_number(v)
+    )
+    env.filters["prose"] = prose_number
+    env.filters["sentence"] = lambda v: str(v)[:1].upper() + str(v)[1:]
+    env.filters["strip_prefix"] = _strip_prefix
+    env.filters["lookup"] = lambda keys, mapping: [mapping.get(k, k) for k in keys or []]
     return env
+
+
+_ASCII_MATH = (
+    (re.compile(r"\bw -> inf\b"), "ω → ∞"),
+    (re.compile(r"-> ?inf\b"), "→ ∞"),
+    (re.compile(r"->"), "→"),
+    (re.compile(r"<="), "≤"),
+    (re.compile(r">="), "≥"),
+    (re.compile(r"!="), "≠"),
+    (re.compile(r"(?<![\w.])-(?=\d)"), "−"),
+    (re.compile(r"(?<=[\s=(])-(?=[A-Za-zη(])"), "−"),
+    (re.compile(r"(?<=\d) deg\b"), "°"),
+    (re.compile(r"\bdt = "), "Δt = "),
+    (re.compile(r"\bx'Px\b"), "xᵀPx"),
+    (re.compile(r" - "), " − "),
+    (re.compile(r"V' "), "V̇ "),
+    (re.compile(r"\beta\b"), "η"),
+    (re.compile(r"\^2\b"), "²"),
+    (re.compile(r"\^3\b"), "³"),
+    (re.compile(r"(?<=\w) (?=m²|s²|m\b/)"), "·"),
+    (re.compile(r"(?<=\bN) (?=m\b)"), "·"),
+    (re.compile(r"\bdU1\b"), "δU1"),
+)
+
+
+def prose_math(text: Any) -> str:
+    """Text from the analyses as a reader should see it: ASCII mathematics (``w -> inf``,
+    ``<=``, ``-180 deg``, ``dt``) in the report's Unicode (``ω → ∞``, ``≤``, ``−180°``, ``Δt``).
+
+    Parameters
+    ----------
+    text : str or any
+        Non-strings pass through :func:`format_number`.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(text, str):
+        return format_number(text)
+    for pattern, replacement in _ASCII_MATH:
+        text = pattern.sub(replacement, text)
+    return text
+
+
+def _strip_prefix(text: Any, prefix: Any) -> str:
+    """``text`` without a leading ``prefix`` (and the ": " after it)."""
+    text, prefix = str(text), str(prefix)
+    if prefix and text.lower().startswith(prefix.lower()):
+        text = text[len(prefix) :].lstrip(" :,")
+    return text
 
 
 def _finite(value: Any) -> bool:
@@ -457,6 +568,16 @@ def render_html(results: dict[str, Any], figures: dict[str, dict[str, bytes]]) -
         {"key": s.key, "label": s.label, "caption": s.caption, "scenario": s.scenario}
         for s in (*SUPPLEMENTARY_FIGURES, *controller_figures())
     ]
+    limited = [
+        {"key": s.key, "label": s.label, "caption": s.caption, "scenario": s.scenario,
+         "controller": s.controller}
+        for s in LIMITED_MANIFEST
+    ]  # fmt: skip
+    figure_files = [
+        (key, entry["label"], entry["files"]["csv"])
+        for key, entry in results["figures"].items()
+        if entry.get("status") == "ok" and "csv" in entry.get("files", {}) and key in figures
+    ]
     stability_keys = [k for k in results["figures"] if k.startswith("stability-")]
     robustness_keys = [k for k in results["figures"] if k.startswith("robustness-")]
     template = env.get_template("report.html.j2")
@@ -465,6 +586,16 @@ def render_html(results: dict[str, Any], figures: dict[str, dict[str, bytes]]) -
         images=images,
         manifest=manifest,
         supplementary=supplementary,
+        limited_manifest=limited,
+        scorecard_figure={
+            "key": SCORECARD_FIGURE.key,
+            "label": SCORECARD_FIGURE.label,
+            "caption": SCORECARD_FIGURE.caption,
+        },
+        verdicts=VERDICTS,
+        verdict_rules=VERDICT_RULES,
+        part_rules=PART_RULES,
+        figure_files=figure_files,
         stability_keys=stability_keys,
         robustness_keys=robustness_keys,
         tables=TABLE_MANIFEST,
@@ -556,8 +687,8 @@ def build_report(
         From :func:`quadanalysis.settings.load_settings`.
     out_dir : path-like
         Output directory (created). Written there: ``report.html`` (if "html" in
-        ``formats``), ``report.pdf`` (if "pdf"), ``results.json`` and ``figures/*.svg|png``
-        always.
+        ``formats``), ``report.pdf`` (if "pdf"), ``results.json``, ``metrics.csv``,
+        ``figures/*.svg|png`` and the plotted series ``figures/*.csv`` always.
     formats : iterable of {"html", "pdf"}
     progress : callable(str) or None
         Called with a step name before each step that takes more than a moment.
@@ -632,9 +763,11 @@ def report_files(
     """
     files: dict[str, bytes] = {}
     for key in sorted(figures):
-        for kind in FIGURE_FILE_KINDS:
-            files[f"figures/{key}.{kind}"] = figures[key][kind]
+        for kind in (*FIGURE_FILE_KINDS, "csv"):  # the plotted series too, where a figure has
+            if kind in figures[key]:
+                files[f"figures/{key}.{kind}"] = figures[key][kind]
     files["results.json"] = (dumps_strict(results) + "\n").encode("utf-8")
+    files["metrics.csv"] = metrics_csv(results)
     if pdf is not None:
         files["report.pdf"] = pdf
     if with_html or pdf is None:

@@ -70,12 +70,23 @@ def test_estimates_scale_with_duration_plant_step_and_samples():
     assert finer.memory == pytest.approx(10 * base.memory, rel=1e-3)
     few = estimate_command("robustness", DEFAULTS, samples=100)
     many = estimate_command("robustness", DEFAULTS, samples=10_000)
-    assert many.memory > 50 * few.memory / 2 and many.work > 20 * few.work
+    assert many.work > 20 * few.work
+    # the draws run in chunks of at most 2000: one chunk's traces, then per-draw metrics only
+    runs = {p.label: p for p in many.parts}["the Monte-Carlo runs"]
+    assert runs.memory == pytest.approx(
+        20 * {p.label: p for p in few.parts}["the Monte-Carlo runs"].memory, rel=1e-9
+    )
+    huge = estimate_command("robustness", DEFAULTS, samples=10_000_000)
+    assert {p.label: p for p in huge.parts}["the Monte-Carlo runs"].memory == runs.memory
+    assert {p.label: p for p in huge.parts}["the per-draw metrics"].memory < 3e9
 
 
-def test_a_single_run_estimate_is_near_its_real_peak():
+def test_a_single_run_estimate_is_near_its_real_peak(monkeypatch):
     from quadanalysis.runs import Runner
 
+    # the Python engine's records are the larger (and tracemalloc sees them; the compiled
+    # kernels allocate outside its view): the estimate is made for them
+    monkeypatch.setenv("QUADANALYSIS_JIT", "0")
     runner = Runner(DEFAULTS)
     estimate = estimate_command("simulate", DEFAULTS, controller="pid", duration=10.0)
     tracemalloc.start()
@@ -88,9 +99,10 @@ def test_a_single_run_estimate_is_near_its_real_peak():
     assert peak < estimate.memory < 4 * peak
 
 
-def test_a_batch_estimate_is_near_its_real_size():
+def test_a_batch_estimate_is_near_its_real_size(monkeypatch):
     from quadanalysis.runs import Runner
 
+    monkeypatch.setenv("QUADANALYSIS_JIT", "0")
     runner = Runner(DEFAULTS)
     part = budget.batch_part("batch", 200, 2.0, 1e-3, 0.01, 1.0, [])
     tracemalloc.start()

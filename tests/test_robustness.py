@@ -375,7 +375,10 @@ def test_run_campaign_output_is_strict_json_with_the_documented_keys() -> None:
         assert "first_failure" in data["sweeps"]["disturbance"][name]
         assert "altitude_loss" in data["coupled"][name]["tilt 20 deg"]
     assert isinstance(data["verdict"]["smc_most_robust"], bool)
-    assert any(m.startswith("campaign smc") for m in messages)
+    # the chunks announce every controller they run, then a bar over the chunks to 100 %
+    assert any(m.startswith("campaign ") and "smc" in m.split(":")[0] for m in messages)
+    assert [m for m in messages if m.endswith("%")][-1].endswith("100 %")
+    assert data["failures"] == [] and data["completed_samples"] == 3
     table = format_campaign(campaign)
     assert "Verdict: SMC is the most robust" in table and "success_rate" in table
 
@@ -420,3 +423,42 @@ def test_campaign_parts_merge_into_the_whole_campaign() -> None:
     assert "stability" in merged["sweeps"]["mass"]["pid"]
     with pytest.raises(ValueError, match="part='everything' is unknown"):
         campaign_part(config, "everything")
+
+
+def test_kinematics_setting_reaches_the_coupled_runs() -> None:
+    """[simulation] kinematics picks the 6-DOF kinematics; a pure roll (θ = 0) is the same in
+    both readings (φ̇ = p there), a roll with pitch is not."""
+    from quadanalysis.config import parse_config
+    from quadanalysis.robustness.coupled import kinematics_comparison
+
+    settings = settings_with(SETTINGS, coupled_duration=1.0)
+    paper = parse_config("")
+    exact = parse_config('[simulation]\nkinematics = "exact"\n')
+    roll = {"phi0": math.radians(30.0)}
+    a = coupled_run(paper, "pid", settings, **roll)
+    b = coupled_run(exact, "pid", settings, **roll)
+    np.testing.assert_allclose(b.z, a.z, rtol=0, atol=1e-12)
+    assert b.plant["kinematics"] == "exact" and "kinematics" not in a.plant
+    both = kinematics_comparison(paper, settings, controllers=("pid",), tilts_deg=(30.0,))
+    entry = both["pid"]["tilt 30 deg"]
+    assert abs(entry["difference"]["altitude_loss"]) > 1e-5  # roll and pitch together differ
+    assert entry["difference"]["altitude_loss"] == pytest.approx(
+        entry["exact"]["altitude_loss"] - entry["paper"]["altitude_loss"]
+    )
+
+
+def test_a_run_that_ends_outside_the_band_has_not_recovered() -> None:
+    """Recovery time is the last exit from the band; a run still outside it at its end has none
+    (NaN, null in the JSON), rather than an index past the record."""
+    from quadanalysis.robustness.coupled import _case_metrics
+
+    settings = settings_with(SETTINGS, coupled_duration=0.2)
+    short = coupled_run(CONFIG, "pid", settings, phi0=math.radians(30.0))
+    assert abs(short.z[-1] - short.z_ref[-1]) > 0.01  # the 30 deg loss is not undone in 0.2 s
+    assert math.isnan(_case_metrics(short, 0.01)["recovery_time"])
+    longer = coupled_run(CONFIG, "pid", settings_with(SETTINGS, coupled_duration=3.0),
+                         phi0=math.radians(30.0))  # fmt: skip
+    recovered = _case_metrics(longer, 0.01)["recovery_time"]
+    error = np.abs(longer.z - longer.z_ref)
+    k = int(np.searchsorted(longer.t, recovered))
+    assert 0.0 < recovered < 3.0 and np.all(error[k:] <= 0.01) and error[k - 1] > 0.01

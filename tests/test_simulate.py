@@ -1,4 +1,8 @@
-"""Tests of quadanalysis.simulate: RK4, the plants, the sample-and-hold engine, its results."""
+"""Tests of quadanalysis.simulate: RK4, the plants, the sample-and-hold engine, its results.
+
+Every test runs twice: on the pure-Python engine (``QUADANALYSIS_JIT=0``) and on the compiled
+kernels (skipped without numba), so that each behaviour is checked on both paths.
+"""
 
 from __future__ import annotations
 
@@ -29,6 +33,17 @@ from quadanalysis.simulate import (
 
 P = QuadParams()
 G = P.g
+
+
+@pytest.fixture(autouse=True, params=["python", "compiled"])
+def engine(request, monkeypatch):
+    """Select the engine through the environment, as a user would."""
+    if request.param == "compiled":
+        pytest.importorskip("numba")
+    monkeypatch.setenv("QUADANALYSIS_JIT", "1" if request.param == "compiled" else "0")
+    return request.param
+
+
 HOLD = Step(final=0.0)
 relaxed = settings(deadline=None, max_examples=8)
 
@@ -566,3 +581,60 @@ def test_batch_progress_reports_monotone_fractions_to_one():
     assert all(b > a for a, b in zip(seen, seen[1:], strict=False))
     assert 15 <= len(seen) <= 25
     np.testing.assert_array_equal(plain.state, tracked.state)  # reporting changes nothing
+
+
+# ---------------------------------------------------------------------------------------------
+# The specialised float loop (single runs of the laws the kernels cover, without numba)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: PID(P),
+        lambda: PID(P, derivative_filter=0.01, anti_windup="clamping"),
+        lambda: PID(P, anti_windup="back-calculation", dt=5e-3),
+        lambda: SMC(P),
+        lambda: SMC(P, switching="sat"),
+        lambda: SMC(P, switching="tanh"),
+        lambda: OpenLoop(P, thrust=7.0),
+    ],
+)
+@pytest.mark.parametrize("saturate", [False, True])
+@pytest.mark.parametrize("record_step", [None, 0.002])
+def test_float_loop_is_the_generic_loop_exactly(make, saturate, record_step, monkeypatch):
+    import quadanalysis.simulate as engine
+
+    reference = Trapezoid(target=-5.0, rate=1.0, t_start=0.5, hold=1.0)
+    options = {"saturate": saturate, "jit": False, "record_step": record_step}
+    fast = simulate(make(), reference, 6.0, **options)
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", False)
+    slow = simulate(make(), reference, 6.0, **options)
+    for name in ("state", "u", "u1_commanded"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+    assert fast.signals.keys() == slow.signals.keys()
+    for key in fast.signals:
+        np.testing.assert_array_equal(fast.signals[key], slow.signals[key])
+    for name in ("peak_thrust", "control_total_variation", "time_at_limit", "divergence_time"):
+        np.testing.assert_equal(getattr(fast, name), getattr(slow, name))
+    # A diverging run, caught between controller samples as well.
+    diverging = [simulate(OpenLoop(P, 1e6, sample_time=0.1), HOLD, 1.0, jit=False)]
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", True)
+    diverging.append(simulate(OpenLoop(P, 1e6, sample_time=0.1), HOLD, 1.0, jit=False))
+    np.testing.assert_array_equal(diverging[0].state, diverging[1].state)
+    assert diverging[0].divergence_time == diverging[1].divergence_time == pytest.approx(0.012)
+
+
+def test_reference_grid_is_shared_read_only_and_any_callable_still_works():
+    first = simulate(PID(P), Step(final=-1.0), 0.5)
+    second = simulate(PID(P), Step(final=-1.0), 0.5)  # an equal reference: the same grid
+    assert not first.reference.flags.writeable and not first.t.flags.writeable
+    np.testing.assert_array_equal(first.reference, second.reference)
+    np.testing.assert_array_equal(first.z, second.z)
+
+    def ramp(t):  # a plain callable, evaluated every time
+        t = np.asarray(t, dtype=float)
+        return -0.5 * t, np.full_like(t, -0.5), np.zeros_like(t)
+
+    by_callable = simulate(PID(P), ramp, 0.5, record_step=0.01)
+    np.testing.assert_array_equal(by_callable.z_ref, -0.5 * by_callable.t)
+    assert by_callable.z[-1] < 0.0

@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from quadanalysis.config import load_config, parse_config
 from quadanalysis.controllers.mpc import mpc_matrices
 from quadanalysis.figures import stability_figures as figures
+from quadanalysis.formatting import format_number
 from quadanalysis.params import QuadParams
 from quadanalysis.stability import (
     format_stability_table,
@@ -48,7 +49,8 @@ CONTRACT = {
     ],
     "smc": [
         "sliding_pole",
-        "reaching_time_bound",
+        "reaching_time_exact",
+        "reaching_time_lyapunov_bound",
         "reaching_time_measured",
         "lyapunov_decrease_holds",
     ],
@@ -226,12 +228,14 @@ def test_table_shows_summary_numbers(summary):
         mpc["hessian_condition_number"],
         mpc["paper_condition_number"],
         mpc["lyapunov_min_eigenvalue"],
-        smc["reaching_time_bound"],
+        smc["reaching_time_exact"],
+        smc["reaching_time_lyapunov_bound"],
         smc["reaching_time_measured"],
     ):
-        assert format(value, ".4g") in table
+        # the package's one formatter, as a terminal shows it
+        assert format_number(value, style="ascii") in table
     line = next(row for row in table.splitlines() if "gain margin upper" in row)
-    assert line.split()[-1] == "inf"
+    assert line.split()[-2:] == ["inf", "dB"]
     for verdict in (pid["verdict"], mpc["verdict"], smc["verdict"]):
         assert verdict in table
 
@@ -288,8 +292,11 @@ def test_lyapunov_figures(analyses):
     fig = figures.mpc_lyapunov_figure(analyses.mpc)
     assert _by_gid(fig, "lyapunov-V") and _by_gid(fig, "value-function")
     fig = figures.smc_lyapunov_figure(analyses.smc)
+    (exact,) = _by_gid(fig, "reaching-exact")
+    assert exact.get_xdata()[0] == pytest.approx(analyses.smc.reaching_time_exact)
     (bound,) = _by_gid(fig, "reaching-bound")
-    assert bound.get_xdata()[0] == pytest.approx(analyses.smc.reaching_time_bound)
+    smc = analyses.smc
+    assert bound.get_xdata()[0] == pytest.approx(abs(smc.s0) / smc.Ka)
     assert _by_gid(fig, "reaching-measured") and _by_gid(fig, "lyapunov-V")
 
 

@@ -45,6 +45,7 @@ from typing import Any
 
 from quadanalysis.budget import Limits, limits_from, mpc_design_part
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY, build_controller
+from quadanalysis.model import KINEMATICS
 from quadanalysis.params import PRESETS, QuadParams
 from quadanalysis.settings.errors import ConfigError
 from quadanalysis.settings.robustness import RobustnessSettings, robustness_settings
@@ -65,6 +66,17 @@ __all__ = [
 ]
 
 
+def _setting(unit: str, help: str, allowed: str) -> dict[str, str]:
+    """Field metadata read by the config reference (:mod:`quadanalysis.settings.reference`)."""
+    return {"unit": unit, "help": help, "allowed": allowed}
+
+
+_DIVIDES_SAMPLE_TIMES = (
+    "a finite number > 0 that divides each sample time ([pid], [smc], [lqr], [mpc] dt "
+    "and [robustness] sample_time)"
+)
+
+
 @dataclass(frozen=True, eq=False)  # compared as a mapping, as the older dict was
 class SimulationSettings(Mapping):
     """``[simulation]``: engine settings.
@@ -80,11 +92,37 @@ class SimulationSettings(Mapping):
         |z − z_d| beyond which a run is diverged, m (inf: only a non-finite state).
     saturate : bool
         Clamp 0 ≤ U1 ≤ U1_max (the paper's figures run without).
+    kinematics : {"paper", "exact"}
+        Attitude kinematics of the 6-DOF model (:mod:`quadanalysis.model`): the paper's
+        small-angle reading (Euler-angle rates = body rates) or the exact ZYX map.
     """
 
-    plant_step: float = 1e-3
-    divergence_bound: float = 100.0
-    saturate: bool = False
+    plant_step: float = field(
+        default=1e-3, metadata=_setting("s", "RK4 step of the plant", _DIVIDES_SAMPLE_TIMES)
+    )
+    divergence_bound: float = field(
+        default=100.0,
+        metadata=_setting(
+            "m",
+            "|z - z_d| beyond which a run is diverged (inf: only a non-finite state)",
+            "> 0, inf allowed",
+        ),
+    )
+    saturate: bool = field(
+        default=False,
+        metadata=_setting(
+            "", "clamp 0 <= U1 <= U1_max (the paper's figures run without)", "true or false"
+        ),
+    )
+    kinematics: str = field(
+        default="paper",
+        metadata=_setting(
+            "",
+            "attitude kinematics of the 6-DOF runs: the paper's (Euler-angle rates as body "
+            "rates) or the exact ZYX map",
+            "one of " + ", ".join(f'"{k}"' for k in KINEMATICS),
+        ),
+    )
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._keys():
@@ -114,9 +152,40 @@ class ReportSettings:
     ----------
     robustness : bool
         Include the robustness study (the slowest part of the build).
+    crosscheck : {"auto", True, False}
+        Include the independent cross-check against RotorPy (appendix): "auto" when the
+        optional extra ``xval`` is installed.
+    campaign : str or None
+        A checkpoint directory of a finished ``quadanalysis robustness --checkpoint DIR``
+        campaign whose result the report shows instead of computing its own
+        ``report_samples`` draws (a path relative to the config file's directory, stored
+        resolved). It must hold a finished campaign (``campaign.json``); the report checks that
+        it was computed with this config's settings.
     """
 
-    robustness: bool = True
+    robustness: bool = field(
+        default=True,
+        metadata=_setting(
+            "", "include the robustness study (the slowest part of the build)", "true or false"
+        ),
+    )
+    crosscheck: bool | str = field(
+        default="auto",
+        metadata=_setting(
+            "",
+            'include the cross-check against RotorPy ("auto": when the xval extra is installed)',
+            'true, false or "auto"',
+        ),
+    )
+    campaign: str | None = field(
+        default=None,
+        metadata=_setting(
+            "",
+            "checkpoint directory of a finished quadanalysis robustness campaign to show "
+            "instead of computing report_samples draws (relative to the config file)",
+            "a directory holding campaign.json",
+        ),
+    )
 
 
 def _default_controllers() -> dict[str, Any]:
@@ -232,6 +301,14 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
         if key not in SIMULATION_KEYS:
             raise _unknown("[simulation] ", key, tuple(SIMULATION_KEYS))
         expected = type(SIMULATION_KEYS[key])
+        if key == "kinematics":
+            if value not in KINEMATICS:
+                allowed = ", ".join(repr(k) for k in KINEMATICS)
+                raise ConfigError(
+                    f"config key [simulation] kinematics={value!r} is invalid (allowed: {allowed})"
+                )
+            values[key] = value
+            continue
         if expected is bool:
             ok = isinstance(value, bool)
         else:
@@ -251,11 +328,47 @@ def _simulation(data: dict[str, Any]) -> SimulationSettings:
     return SimulationSettings(**values)
 
 
-def _report(data: dict[str, Any]) -> ReportSettings:
+#: The file a finished campaign's checkpoint directory holds (``quadanalysis.robustness.
+#: checkpoint.CAMPAIGN_FILE``; named here too because settings come before the analyses).
+_CAMPAIGN_FILE = "campaign.json"
+
+
+def _report_campaign(value: Any, path: str | None) -> str:
+    """``[report] campaign``, resolved against the config file's directory and checked to hold
+    a finished campaign."""
+    if not (isinstance(value, str) and value.strip()):
+        raise ConfigError(
+            f"config key [report] campaign={value!r} is invalid: must be the checkpoint "
+            "directory of a finished campaign (a non-empty string)"
+        )
+    directory = Path(value).expanduser()
+    if not directory.is_absolute() and path is not None:
+        directory = Path(path).resolve().parent / directory
+    if not (directory / _CAMPAIGN_FILE).is_file():
+        raise ConfigError(
+            f"config key [report] campaign={value!r} is invalid: {str(directory)!r} holds no "
+            f"finished campaign (no {_CAMPAIGN_FILE}; run quadanalysis robustness --checkpoint "
+            "DIR to the end first)"
+        )
+    return str(directory.resolve())
+
+
+def _report(data: dict[str, Any], path: str | None = None) -> ReportSettings:
     allowed = tuple(f.name for f in fields(ReportSettings))
-    for key, value in data.items():
+    data = dict(data)
+    for key, value in list(data.items()):
         if key not in allowed:
             raise _unknown("[report] ", key, allowed)
+        if key == "campaign":
+            data[key] = _report_campaign(value, path)
+            continue
+        if key == "crosscheck" and value == "auto":
+            continue
+        if key == "crosscheck" and not isinstance(value, bool):
+            raise ConfigError(
+                f"config key [report] crosscheck={value!r} is invalid: must be true, false or "
+                '"auto"'
+            )
         if not isinstance(value, bool):
             raise ConfigError(
                 f"config key [report] {key}={value!r} is invalid: must be true or false"
@@ -472,7 +585,7 @@ def check_study(settings: Settings, command: str) -> None:
 
 
 def parse_settings(text: str, path: str | None = None) -> Settings:
-    """Validate TOML text into :class:`Settings` (every section, every rule).
+    r"""Validate TOML text into :class:`Settings` (every section, every rule).
 
     Parameters
     ----------
@@ -491,6 +604,16 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
         One line naming ``[section] key`` (or the environment variable), the value and what
         is allowed. The resource budget (``[limits]``, :mod:`quadanalysis.budget`) is read
         first, and sizes it refuses are refused before anything is allocated.
+
+    Examples
+    --------
+    >>> settings = parse_settings('[vehicle]\npreset = "os4-ii"\n[pid]\nKp = 10.0\n')
+    >>> settings.vehicle.m, settings.controllers["pid"].Kp, settings.controllers["pid"].Ki
+    (0.53, 10.0, 1.65)
+    >>> parse_settings("[pid]\nKp = -1.0\n")
+    Traceback (most recent call last):
+    ...
+    quadanalysis.settings.errors.ConfigError: config key [pid] Kp=-1.0 is invalid: must be >= 0
     """
     _check_environment()
     data = _loads(text)
@@ -515,7 +638,7 @@ def parse_settings(text: str, path: str | None = None) -> Settings:
         controllers[name] = settings
         sample_times[name] = (sample_time, derived)
     robustness = robustness_settings(dict(data.get("robustness", {})))
-    report = _report(data.get("report", {}))
+    report = _report(data.get("report", {}), path)
     _check_sample_times(sample_times, simulation, robustness, given)
     return Settings(
         vehicle=vehicle,
