@@ -37,7 +37,7 @@ from quadanalysis.figures.study_figures import (
     controller_figures,
     plan_figures,
 )
-from quadanalysis.figures.style import figure_bytes
+from quadanalysis.figures.style import figure_bytes, figure_png, figure_svg
 from quadanalysis.paper import prose_number
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
 from quadanalysis.settings import Settings
@@ -252,6 +252,36 @@ def _render_figure_worker(fig: Any) -> dict[str, bytes]:
     return figure_bytes(fig)
 
 
+def _render_svg_worker(fig: Any) -> bytes:
+    """SVG bytes of a (pickled) figure whose PNG has been rendered, in a worker process."""
+    return figure_svg(fig)
+
+
+class _FigureFiles(dict):
+    """The files of one figure; an SVG still rendering on a worker is waited for when read.
+
+    The PNG (all the HTML and the PDF need) comes first; the SVG, needed only when the files
+    are written, renders on the workers meanwhile.
+    """
+
+    def __getitem__(self, kind: str) -> bytes:
+        value = super().__getitem__(kind)
+        if isinstance(value, concurrent.futures.Future):
+            value = value.result()
+            self[kind] = value
+        return value
+
+    def resolved(self) -> dict[str, bytes]:
+        """Every file, the SVG waited for."""
+        return {kind: self[kind] for kind in list(self.keys())}
+
+    def __reduce__(self) -> tuple:
+        return (dict, (self.resolved(),))
+
+    def __deepcopy__(self, memo: dict) -> dict[str, bytes]:
+        return dict(self.resolved())
+
+
 class _FigureRendering:
     """Figures drawn in this process and rendered (the costly part) on worker processes as
     they are drawn; the bytes do not depend on where they are made (fixed rendering)."""
@@ -259,13 +289,14 @@ class _FigureRendering:
     def __init__(self, executor: concurrent.futures.Executor | None) -> None:
         self.executor = executor
         self.entries: dict[str, Any] = {}
-        self.images: dict[str, dict[str, bytes]] = {}
+        self.images: dict[str, dict[str, Any]] = {}
         self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
 
     def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
         """Draw ``planned_figures`` (skipping those already drawn) and render them: on the
-        workers, or in this process if ``here`` (while the workers are busy elsewhere)."""
+        workers, or if ``here`` their PNG in this process (while the workers are busy
+        elsewhere) and their SVG on the workers later."""
         for planned in planned_figures:
             if planned.key in self.entries:
                 continue
@@ -279,6 +310,10 @@ class _FigureRendering:
                 figure = planned.draw()
                 if self.executor is not None and not here:
                     self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
+                elif self.executor is not None:
+                    png = figure_png(figure)
+                    svg = self.executor.submit(_render_svg_worker, figure)
+                    self.images[planned.key] = _FigureFiles(png=png, svg=svg)
                 else:
                     self.images[planned.key] = figure_bytes(figure)
             except Exception as error:  # shown as FAILED in the report, never a crash
@@ -456,11 +491,17 @@ def collect(
         )
         _call(progress, "figures")
         planned = plan_figures(study)
-        rendering.draw(planned)
+        # the rest (the robustness figures) here too: the workers still have SVGs queued
+        rendering.draw(planned, here=True)
         entries, images = rendering.finish([p.key for p in planned])
-    finally:
+    except BaseException:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    if pool is not None:
+        # the SVGs of the figures rendered here are still on the workers: they finish while
+        # the HTML and the PDF are made, and are waited for when the files are written
+        pool.shutdown(wait=False)
     return results_data(study, entries), images
 
 
@@ -508,6 +549,15 @@ def _environment():
     return env
 
 
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def _power_of_ten(match: re.Match) -> str:
+    """ "2.35e+04" → "2.35 × 10⁴" (Python's float text in an analysis' sentence)."""
+    exponent = (match.group(2) + match.group(3)).translate(_SUPERSCRIPT)
+    return f"{match.group(1)} × 10{exponent}"
+
+
 _ASCII_MATH = (
     (re.compile(r"\bw -> inf\b"), "ω → ∞"),
     (re.compile(r"-> ?inf\b"), "→ ∞"),
@@ -523,6 +573,7 @@ _ASCII_MATH = (
     (re.compile(r" - "), " − "),
     (re.compile(r"V' "), "V̇ "),
     (re.compile(r"\beta\b"), "η"),
+    (re.compile(r"\b(\d(?:\.\d+)?)e\+?(-?)0*(\d+)\b"), _power_of_ten),
     (re.compile(r"\^2\b"), "²"),
     (re.compile(r"\^3\b"), "³"),
     (re.compile(r"(?<=\w) (?=m²|s²|m\b/)"), "·"),

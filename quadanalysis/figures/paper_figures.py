@@ -194,7 +194,11 @@ def _mark_solver_failures(ax: Axes, result: Any, label: str = "") -> None:
 
 
 def _title(number: int | str | None, text: str) -> str:
-    return f"Fig. {number} (reproduction): {text}" if number is not None else text
+    if number is None:
+        return text
+    # the paper's own figures are reproductions; ours (S, L, ...) are not
+    return f"Fig. {number} (reproduction): {text}" if str(number).isdigit() else (
+        f"Fig. {number}: {text}")  # fmt: skip
 
 
 def _controller_label(result: Any) -> str:

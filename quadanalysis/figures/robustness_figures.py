@@ -194,13 +194,13 @@ def coupled_figure(coupled: dict[str, Any], case: str | None = None) -> Figure:
                           label=_NAMES[n])  # fmt: skip
         left.set_xlabel("time t (s)")
         left.set_ylabel("tracking error h − h_d (mm)")
-        left.set_title(f"6-DOF, {case}")
+        left.set_title(f"6-DOF, {case.replace(' deg', '°')}")
         width = 0.8 / max(1, len(names))
         x = np.arange(len(cases))
         for i, n in enumerate(names):
             losses = [1e3 * coupled[n][c]["tilt_induced_loss"] for c in cases]
             right.bar(x + (i - (len(names) - 1) / 2) * width, losses, width, color=_COLORS[n])
-        right.set_xticks(x, cases, rotation=15)
+        right.set_xticks(x, [c.replace(" deg", "°") for c in cases], rotation=15)
         right.set_ylabel("tilt-induced altitude loss (mm)")
         right.set_title("loss minus the level-hover run's")
         figure_legend(fig, ncols=4)

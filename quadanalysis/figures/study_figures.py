@@ -280,7 +280,7 @@ def _limited_figure(study: Study, spec: FigureSpec) -> PlannedFigure:
     view = pf.transient_view(_settling(study, spec.scenario, names, limited=True),
                              scenario.duration) if step else None  # fmt: skip
     number = spec.label.split()[-1]
-    title = f"Fig. {number}: {spec.caption[:1].lower()}{spec.caption[1:]}"
+    title = f"Fig. {number}: {spec.caption}"
     notes = [f"The same scenario as Fig. {number[1:]} with 0 ≤ U1 ≤ U1_max = "
              f"{run.result.params.U1_max:.3g} N (the MPC's QP constrained alike)."]  # fmt: skip
     if extra:

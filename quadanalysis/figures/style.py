@@ -44,6 +44,8 @@ __all__ = [
     "style_context",
     "new_figure",
     "figure_bytes",
+    "figure_png",
+    "figure_svg",
     "save_figure",
 ]
 
@@ -154,6 +156,27 @@ def new_figure(width: float = FIGURE_WIDTH, height: float = 4.6) -> Figure:
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
+
+
+def figure_png(fig: Figure) -> bytes:
+    """Render ``fig`` to PNG (running its layout), and leave it ready for :func:`figure_svg`
+    with that layout kept: the SVG of a figure rendered this way, in this process or after
+    pickling in another, is the one :func:`figure_bytes` gives."""
+    with style_context():
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA),
+                    pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
+        if fig.get_layout_engine() is not None:
+            fig.set_layout_engine("none")
+    return png.getvalue()
+
+
+def figure_svg(fig: Figure) -> bytes:
+    """Render a figure :func:`figure_png` has rendered to SVG."""
+    with style_context():
+        svg = io.BytesIO()
+        fig.savefig(svg, format="svg", metadata=dict(SVG_METADATA))
+    return svg.getvalue()
 
 
 def figure_bytes(fig: Figure) -> dict[str, bytes]:
