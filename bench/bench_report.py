@@ -50,9 +50,7 @@ def timed_builds(repeats: int) -> tuple[list[float], list[float], list[dict[str,
                                   capture_output=True, text=True, env=env)  # fmt: skip
             walls.append(time.perf_counter() - start)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpus.append(
-                (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-            )
+            cpus.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
             if done.returncode != 0:
                 return walls, cpus, outputs, (done.stderr or done.stdout).strip()[-300:]
             outputs.append(_files(out))
@@ -106,8 +104,8 @@ def run(quick: bool = False) -> Section:
             slowest.append((at - previous, step))
             previous = at
         slowest.sort(reverse=True)
-        rows.append(Row(SECTION, "stages (in-process build): slowest", None,
-                        note="; ".join(f"before '{s}' {d:.1f} s" for d, s in slowest[:4])))  # fmt: skip
+        note = "; ".join(f"before '{step}' {gap:.1f} s" for gap, step in slowest[:4])
+        rows.append(Row(SECTION, "stages (in-process build): slowest", None, note=note))
     return Section("Report", rows, details)
 
 
