@@ -104,7 +104,7 @@ def run(quick: bool = False) -> Section:
             slowest.append((at - previous, step))
             previous = at
         slowest.sort(reverse=True)
-        note = "; ".join(f"before '{s}' {d:.1f} s" for d, s in slowest[:4])
+        note = "; ".join(f"before '{step}' {gap:.1f} s" for gap, step in slowest[:4])
         rows.append(Row(SECTION, "stages (in-process build): slowest", None, note=note))
     return Section("Report", rows, details)
 
