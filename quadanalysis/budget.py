@@ -583,7 +583,8 @@ def _campaign_parts(settings: Any, samples: int, samples_field: tuple[str, Any, 
         # fixed grids: 21 masses over 300 s at 20 ms, 21 lags over 60 s at 5 ms
         parts.append(batch_part("the PID stability bounds", 21, 300.0, 0.02, 0.1, 1.0, []))
         parts.append(batch_part("the PID stability bounds", 21, 60.0, 0.005, 0.01, 1.0, []))
-    parts.extend(_mpc_parts(settings, copies=float(samples)))
+    # one OSQP instance per run of the chunk in progress (the chunks run one at a time)
+    parts.extend(_mpc_parts(settings, copies=chunk))
     return parts
 
 
