@@ -15,7 +15,6 @@ from __future__ import annotations
 import base64
 import concurrent.futures
 import math
-import multiprocessing
 import os
 import re
 from collections.abc import Callable, Iterable
@@ -421,11 +420,10 @@ def _start_pool() -> concurrent.futures.Executor | None:
     """Two worker processes: the robustness campaign runs on one while this process simulates,
     and the figures are rendered on both. None (everything in this process) if none can be
     started."""
-    # fork where the platform has it: the workers then start with every module this process
-    # has imported (about 1.5 s of CPU each with spawn); spawn elsewhere
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     try:
-        return start_process_pool(2, method)
+        # spawn: the signal handling (quadanalysis.interrupts) is built and tested for
+        # spawned workers; forking them would save about 3 s of CPU a report
+        return start_process_pool(2, "spawn")
     except (OSError, RuntimeError, ImportError):
         return None
 

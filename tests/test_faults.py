@@ -375,7 +375,9 @@ def test_sigterm_during_a_real_report(tmp_path, stand_in):
     out = tmp_path / "out"
     old = _build(stand_in, out, "old")
     config = tmp_path / "light.toml"
-    config.write_text("[robustness]\nreport_samples = 8\nsweep_points = 3\n")
+    # a campaign long enough that the signal lands while the workers compute (forked workers
+    # start at once, and a tiny campaign could end before the test sees them busy)
+    config.write_text("[robustness]\nreport_samples = 400\n")
     process = subprocess.Popen(
         [sys.executable, "-m", "quadanalysis", "report", "--out", str(out), "--quiet",
          "--config", str(config)],
