@@ -24,6 +24,7 @@ from quadanalysis.controllers.mpc import (
     MPC,
     STATUS_SOLVED,
     STATUS_SOLVED_INACCURATE,
+    _ExactQP,
     _SolverHandle,
     dt_for_condition_number,
     mpc_matrices,
@@ -299,7 +300,9 @@ def test_move_bound_is_respected_active_and_optimal(alpha):
     assert us_both.min() >= 0.0 and us_both.max() <= P.U1_max
 
 
-def test_fallback_is_the_clipped_closed_form_and_is_counted():
+def test_fallback_is_the_clipped_closed_form_and_is_counted(monkeypatch):
+    # no guessed active sets, so that the bound-active samples reach the failing solver
+    monkeypatch.setattr(_ExactQP, "candidates", lambda self, previous, q, u_prev: [])
     ctrl = MPC(P, osqp_settings={"max_iter": 1, "check_termination": 1})
     free = MPC(P, solver="closed-form")  # same clipping to [0, U1_max]
     ad, bd, _ = plant(0.05)
@@ -671,8 +674,25 @@ def test_move_bounds_and_thrust_bounds_together_are_exact():
     assert np.abs(np.diff(np.concatenate([[HOVER], us]))).max() == pytest.approx(0.5)
 
 
-def test_osqp_is_called_only_when_a_constraint_would_bind(monkeypatch):
-    calls = []
+@pytest.mark.parametrize("Nc", [1, 2, 5])
+def test_moves_equal_an_exact_solve_for_every_control_horizon(Nc):
+    # Nc = 1 once crashed in the generated KKT check (max() of a single argument).
+    z_d = -60.0
+    ctrl = MPC(P, Nc=Nc)
+    xs, us, status = closed_loop(ctrl, z_d, 40)
+    assert ctrl.solver_failures == 0 and ctrl.solver_inaccurate == 0
+    F, Phi = prediction_by_simulation(0.05, ctrl.Np, Nc)
+    u_prev = np.concatenate([[HOVER], us[:-1]])
+    binding = 0
+    for k in range(0, 40, 2):
+        ref = enumerated_qp_move(F, Phi, ctrl.r_w, xs[k], u_prev[k], z_d)
+        assert us[k] - u_prev[k] == pytest.approx(ref, abs=1e-6)
+        binding += abs(us[k] - P.U1_max) < 1e-9 or us[k] < 1e-9
+    assert binding >= 1
+
+
+def _count_osqp(monkeypatch) -> list[int]:
+    calls: list[int] = []
     original = _SolverHandle.solve
 
     def counting(self, *args):
@@ -680,10 +700,26 @@ def test_osqp_is_called_only_when_a_constraint_would_bind(monkeypatch):
         return original(self, *args)
 
     monkeypatch.setattr(_SolverHandle, "solve", counting)
+    return calls
+
+
+def test_osqp_is_called_only_when_a_constraint_would_bind(monkeypatch):
+    calls = _count_osqp(monkeypatch)
     closed_loop(MPC(P), -1.0, 100)  # the paper's step: no bound is ever near
     assert calls == []
-    closed_loop(MPC(P), -20.0, 100)  # bound active for the first samples
-    assert 0 < len(calls) < 20  # the active set is reused while it stays the same
+    # The bound binds for the first samples of a 20 m climb; the previous sample's active
+    # set or the rows the unconstrained optimum violates pass the KKT check every time.
+    closed_loop(MPC(P), -20.0, 100)
+    assert calls == []
+
+
+def test_guessed_active_sets_change_the_speed_not_the_move(monkeypatch):
+    guessed = closed_loop(MPC(P, Nc=5), -60.0, 60)[1]
+    calls = _count_osqp(monkeypatch)
+    monkeypatch.setattr(_ExactQP, "candidates", lambda self, previous, q, u_prev: [])
+    solved = closed_loop(MPC(P, Nc=5), -60.0, 60)[1]
+    assert len(calls) > 5  # without the guesses OSQP finds the new active sets
+    np.testing.assert_allclose(guessed, solved, rtol=0, atol=1e-9)
 
 
 def test_an_inaccurate_osqp_answer_is_counted_not_hidden(monkeypatch):
@@ -693,6 +729,8 @@ def test_an_inaccurate_osqp_answer_is_counted_not_hidden(monkeypatch):
         return STATUS_SOLVED, np.full(q.size, 0.1), np.zeros(lo.size)
 
     monkeypatch.setattr(_SolverHandle, "solve", sloppy)
+    # no guessed active sets: every constrained sample goes to the (sloppy) solver
+    monkeypatch.setattr(_ExactQP, "candidates", lambda self, previous, q, u_prev: [])
     ctrl = MPC(P)
     _, _, status = closed_loop(ctrl, -20.0, 5)
     assert ctrl.solver_inaccurate == 5 and ctrl.solver_failures == 0

@@ -782,10 +782,18 @@ class MPC(AltitudeController):
         caller then applies the clipped closed form).
         """
         qp = self._qp
+        # Active sets that usually hold, cheapest first (each a KKT check of a few µs, where
+        # OSQP from a warm start far from the optimum takes tens): the previous sample's, then
+        # the constraints the unconstrained optimum violates, and the sets one change away.
         previous = self._active[i]
         if previous is not None:
             x = qp.on_set(previous, q, u_prev)
             if x is not None:
+                return STATUS_SOLVED, x[0]
+        for active in qp.candidates(previous, q, u_prev):
+            x = qp.on_set(active, q, u_prev)
+            if x is not None:
+                self._active[i] = active
                 return STATUS_SOLVED, x[0]
         status, xo, yo = self._solvers[i].solve(
             np.array(q), self._l0 - u_prev * self._shift, self._u0 - u_prev * self._shift
@@ -974,6 +982,22 @@ class _ExactQP:
             screen.append(f"    if not ({check}):\n        return {result}")
         screen.append("    return None")
         self.screen = _compile("\n".join(screen), "screen")
+        # Which rows the unconstrained optimum -P⁻¹q violates, as an active-set guess.
+        full = [_dot(neg_p_inv[j], q) for j in range(self.nc)]
+        guess = [f"def violations({', '.join([*q, 'up'])}):"]
+        guess += [f"    x{j} = {full[j]}" for j in range(self.nc)]
+        guess.append("    out = []")
+        for i, (row, lo, hi, sh) in enumerate(
+            zip(self.rows, self.l0, self.u0, self.shift, strict=True)
+        ):
+            value = _dot(row, [f"x{j}" for j in range(self.nc)])
+            if sh != 0.0:
+                value = f"{value} + up * {sh!r}"
+            guess.append(f"    v = {value}")
+            guess.append(f"    if v > {hi!r}:\n        out.append(({i}, 1))")
+            guess.append(f"    elif v < {lo!r}:\n        out.append(({i}, -1))")
+        guess.append("    return tuple(out)")
+        self.violations = _compile("\n".join(guess), "violations")
 
     def _row_checks(self, x: list[str]) -> list[str]:
         tol = self.primal_tol
@@ -985,6 +1009,36 @@ class _ExactQP:
             v = f"({value})"
             checks.append(f"({lo - tol!r} <= {v}) & ({v} <= {hi + tol!r})")
         return checks
+
+    def candidates(self, previous: tuple | None, q: tuple, u_prev: float) -> list[tuple]:
+        """Active sets to try before OSQP when ``previous`` (the last sample's, tried
+        first by the caller) fails, in order, each once: the rows the unconstrained optimum
+        violates (each at the bound it crosses), their union with ``previous``, and
+        ``previous`` with one row dropped.
+
+        A wrong guess costs one KKT check and is rejected by it, so the order only changes
+        the speed, never the move.
+        """
+        violated = self.violations(*q, u_prev)
+        out: list[tuple] = []
+        if violated:
+            out.append(violated)
+        if previous is not None:
+            if violated:
+                rows = {i for i, _ in previous}
+                union = tuple(sorted(previous + tuple(v for v in violated if v[0] not in rows)))
+                out.append(union)
+            for drop in range(len(previous)):
+                smaller = previous[:drop] + previous[drop + 1 :]
+                if smaller:
+                    out.append(smaller)
+        seen: set[tuple] = {previous} if previous is not None else set()
+        unique = []
+        for active in out:
+            if active not in seen and len(active) <= self.nc:
+                seen.add(active)
+                unique.append(active)
+        return unique
 
     def on_set(self, active: tuple, q: tuple, u_prev: float) -> tuple | None:
         """The QP's optimum if ``active`` ((row, +1 upper / -1 lower), ...) is its active set
@@ -1017,7 +1071,9 @@ class _ExactQP:
         for j in range(nc):
             coef = [-v for v in inverse[j, :nc]] + list(inverse[j, nc:])
             lines.append(f"    x{j} = {_dot(coef, q + b)}")
-        lines.append(f"    s = 1e-9 * (1.0 + max({', '.join(f'abs({n})' for n in q)}))")
+        # max() of one argument would iterate it: Nc = 1 has one q
+        largest = ", ".join(f"abs({n})" for n in q)
+        lines.append(f"    s = 1e-9 * (1.0 + {f'max({largest})' if nc > 1 else largest})")
         for m, (_, side) in enumerate(active):
             coef = [-v for v in inverse[nc + m, :nc]] + list(inverse[nc + m, nc:])
             lam = _dot(coef, q + b)
