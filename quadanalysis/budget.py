@@ -669,6 +669,10 @@ def check_command(command: str, settings: Any, **options: Any) -> Estimate:
     return estimate
 
 
+#: Records this small are not checked against the memory left (64 MiB).
+_ALWAYS_FITS = 64.0 * 2**20
+
+
 def guard_simulation(
     n_steps: int, record_every: int, batch_size: int | None, n_states: int,
     names: tuple[str, str, str],
@@ -683,6 +687,9 @@ def guard_simulation(
     runs = 1 if batch_size is None else batch_size
     per = SINGLE_RUN_BYTES_PER_RECORD if batch_size is None else 8.0 * (n_states + 8)
     need = float(records) * runs * per
+    if need <= _ALWAYS_FITS:
+        # reading the limits costs more than a short compiled run
+        return
     room, why = available_memory()
     try:
         physical = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

@@ -22,6 +22,24 @@ def paper_results_dir() -> Path:
     override = os.environ.get("QUADANALYSIS_PAPER_RESULTS")
     if override:
         return Path(override)
+    return _default_dir()
+
+
+def _table1_path() -> str:
+    if os.environ.get("QUADANALYSIS_PAPER_RESULTS"):
+        return str(paper_results_dir() / "table1.toml")
+    return _default_table1()
+
+
+@cache
+def _default_table1() -> str:
+    return str(_default_dir() / "table1.toml")
+
+
+@cache
+def _default_dir() -> Path:
+    # resolve() walks the path with a system call per component: every controller built
+    # reads Table 1, and this was a third of building one
     return Path(__file__).resolve().parent.parent / "paper_results"
 
 
@@ -33,13 +51,15 @@ def _load(path: str) -> dict[str, Any]:
 
 def load_table1() -> dict[str, Any]:
     """The whole of ``table1.toml`` as a dict (a fresh copy each call)."""
-    data = _load(str(paper_results_dir() / "table1.toml"))
+    data = _load(_table1_path())
     return {key: dict(value) if isinstance(value, dict) else value for key, value in data.items()}
 
 
 def table1_defaults(controller: str) -> dict[str, float]:
     """Table 1 parameters of ``controller`` (a section of ``table1.toml``: pid, mpc, smc)."""
-    table = load_table1()
+    # the parsed file itself (cached), not load_table1's copy of every section: every
+    # controller built reads its defaults here
+    table = _load(_table1_path())
     sections = [key for key in table if key not in _NOT_CONTROLLERS]
     if controller not in sections:
         raise ValueError(

@@ -242,3 +242,23 @@ def test_a_slow_python_law_runs_with_a_compiled_plant():
         simulate(make(), Step(final=-1.0), 1.0, batch_size=2, jit=jit,
                  progress=progress[jit].append)  # fmt: skip
     assert progress[True] == progress[False]
+
+
+def test_the_kernels_tanh_is_libm_s_to_1e_15():
+    # The SMC's boundary layer uses the kernels' own tanh (exp-based, half libm's latency);
+    # what the law sees is Ka·tanh, so the absolute error is what counts.
+    from quadanalysis.compiled.hover import _tanh
+
+    grid = np.concatenate(
+        [
+            np.linspace(-30.0, 30.0, 120_001),
+            np.geomspace(1e-300, 1e-3, 2_000),
+            -np.geomspace(1e-300, 1e-3, 2_000),
+            [0.0, -0.0, 19.999999, 20.0, 20.000001, -20.0, 700.0, -800.0],
+        ]
+    )
+    ours = np.array([_tanh(float(x)) for x in grid])
+    assert np.max(np.abs(ours - np.tanh(grid))) <= 1e-15
+    assert np.all(np.abs(ours) <= 1.0)
+    assert math.isnan(_tanh(math.nan))
+    assert _tanh(math.inf) == 1.0 and _tanh(-math.inf) == -1.0

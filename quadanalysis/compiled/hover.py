@@ -68,6 +68,26 @@ _VECTOR_LANES = 16  # the same for the branch-free laws (vector instructions)
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 
 
+#: Beyond this |x|, tanh(x) is ±1 to double precision (tanh(20) = 1 − 8.5e-18).
+_TANH_SATURATES = 20.0
+
+
+@njit(inline="always", **_JIT)
+def _tanh(x):
+    """tanh(x) as (e − 1)/(e + 1) with e = exp(2x), absolute error below 1e-15.
+
+    libm's tanh sits on the SMC's critical path: ~40 ns a call where exp takes ~19, twice
+    the rest of a 20 s run's step. The absolute error (what the law's Ka·tanh sees) is a
+    few ulp of 1 for every x (tests compare with math.tanh); NaN stays NaN.
+    """
+    if x > _TANH_SATURATES:
+        return 1.0
+    if x < -_TANH_SATURATES:
+        return -1.0
+    e = math.exp(2.0 * x)
+    return (e - 1.0) / (e + 1.0)
+
+
 @njit(inline="always", **_JIT)
 def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
     """(U1 commanded, recorded signal, new law state s0..s2) of one sample.
@@ -124,7 +144,7 @@ def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
                 if sw > 1.0:
                     sw = 1.0
             else:
-                sw = math.tanh(ratio)
+                sw = _tanh(ratio)
         # Level attitude on the hover plant: the divisor cos φ cos θ is exactly 1.
         thrust = (par[S_M] / 1.0) * (
             par[S_KB] * s + par[S_KA] * sw + c * error_rate + par[S_G] - z_d_ddot
@@ -711,7 +731,7 @@ def _hover_vector(
                         sw = -1.0 if -1.0 > sw else sw
                         sw = 1.0 if sw > 1.0 else sw
                     else:
-                        sw = math.tanh(s / phi)
+                        sw = _tanh(s / phi)
                     u1_cmd[l] = (m_nominal / 1.0) * (
                         kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot
                     )
