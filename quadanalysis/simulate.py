@@ -21,6 +21,7 @@ raised as a crash and never plotted as if fine.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -663,17 +664,28 @@ def simulate(
         and metric_setup is None
         and np.ndim(plant.mass) == 0
     ):
-        recorded = _run_hover_floats(
+        lean = (
+            _LEAN_LOOP
+            and ctrl_ratio == 1
+            and rec_ratio == 1
+            and limits is None
+            and (spec[0] == 2 or (spec[0] == 1 and not spec[1][5] and spec[1][7] == 0.0))
+        )
+        run_floats = _run_hover_lean if lean else _run_hover_floats
+        extra = (
+            {"reference_arrays": (z_ref, z_ref_dot)}
+            if lean
+            else {"ctrl_ratio": ctrl_ratio, "rec_ratio": rec_ratio, "limits": limits}
+        )
+        recorded = run_floats(
+            **extra,
             spec=spec,
             controller=controller,
             plant=plant,
             x0=x0,
             n_steps=n_steps,
             plant_step=plant_step,
-            ctrl_ratio=ctrl_ratio,
-            rec_ratio=rec_ratio,
             references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()),
-            limits=limits,
             bound=float(divergence_bound),
         )
     if recorded is None:
@@ -720,6 +732,9 @@ _REFERENCE_CHUNK = 4096
 #: Single runs the kernels cover take the specialised float loop when nothing is compiled
 #: (tests switch it off to compare it with the generic loop).
 _FLOAT_LOOP = True
+#: Of those, the ones sampled and recorded every plant step without thrust limits take the
+#: leaner loop (tests switch it off to compare it with the float loop).
+_LEAN_LOOP = True
 
 
 def _times(n: int, step: float) -> np.ndarray:
@@ -950,6 +965,150 @@ def _float_loop(law: str, switch: float, limited: bool, every_ctrl: bool, every_
     exec(compile(source, f"<float loop {key}>", "exec"), namespace)  # noqa: S102
     loop = _FLOAT_LOOPS[key] = namespace["run"]
     return loop
+
+
+_LEAN_LAWS = {
+    # The law as in _LAWS_FLOAT, for a loop that records only what the recursion needs: the
+    # PID's integral and command follow from z and ż afterwards, by the same operations.
+    "pid-plain": """
+integral = integral + ki_dt * error
+u1 = hover + kp * error + kd * (z_dot - z_d_dot) + integral
+""",
+    "smc": """
+error_rate = z_dot - z_d_dot
+s = error_rate + c * error
+SWITCH
+u1 = (mass_nominal / 1.0) * (kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot)
+record_u1(u1)
+""",
+}
+_LEAN_LOOPS: dict[tuple, Any] = {}
+
+
+def _lean_loop(law: str, switch: float):
+    """The float loop of a run sampled and recorded every plant step without thrust limits
+    (the paper's runs), leaner than :func:`_float_loop`'s: references by iteration, the
+    divergence test without calls (−b ≤ e ≤ b and (z + ż)·0 = 0 are abs(e) ≤ b and
+    isfinite(z + ż), NaN included), and only the records the law cannot give afterwards."""
+    key = (law, switch)
+    loop = _LEAN_LOOPS.get(key)
+    if loop is not None:
+        return loop
+    law_code = _LEAN_LAWS[law].replace("SWITCH", _SWITCH_FLOAT.get(switch, ""))
+    body = (
+        "error = z - z_d\n"
+        "if not (-bound <= error <= bound and (z + z_dot) * 0.0 == 0.0):\n"
+        "    break\n"
+        "record_z(z)\nrecord_z_dot(z_dot)\n"
+        + law_code.strip("\n")
+        + "\nacceleration = g - u1 / m\n"
+        "z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration\n"
+    )
+    # the PID reads no z̈_d: one list fewer to walk
+    references = "z_d, z_d_dot" if law == "pid-plain" else "z_d, z_d_dot, z_d_ddot"
+    lists = "z_refs, z_ref_dots" if law == "pid-plain" else "z_refs, z_ref_dots, z_ref_ddots"
+    source = (
+        "def run(z, z_dot, n_steps, z_refs, z_ref_dots, z_ref_ddots, parameters, bound, m, g,\n"
+        "        h, tanh):\n"
+        + _indent(
+            "kp, ki, kd, dt, hover, filtered, tf, aw, aw_low, aw_high, tt = parameters\n"
+            "ka, kb, c, phi, mass_nominal, g_nominal = kp, ki, kd, hover, filtered, tf\n"
+            "ki_dt = ki * dt\n"
+            "half_h2 = 0.5 * h * h\n"
+            "integral = 0.0\n"
+            "zs, z_dots, u1s = [], [], []\n"
+            "record_z, record_z_dot, record_u1 = zs.append, z_dots.append, u1s.append\n"
+            f"for {references} in islice(zip({lists}), n_steps):\n"
+            + _indent(body, 4)
+            + "return zs, z_dots, u1s, z, z_dot\n",
+            4,
+        )
+    )
+    namespace: dict[str, Any] = {"math": math, "islice": itertools.islice}
+    exec(compile(source, f"<lean loop {key}>", "exec"), namespace)  # noqa: S102
+    loop = _LEAN_LOOPS[key] = namespace["run"]
+    return loop
+
+
+def _run_hover_lean(
+    *, spec, controller, plant, x0, n_steps, plant_step, references, reference_arrays, bound
+) -> dict[str, Any]:
+    """:func:`_run_hover_floats` for the runs :func:`_lean_loop` covers: the loop records z
+    and ż (and the SMC's U1); the rest is computed from them with the loop's operations in
+    the loop's order, elementwise (cumulative sums are sequential), so the numbers are the
+    same to the last bit."""
+    code, par, _, signal_name = spec
+    values = par.tolist()
+    loop = _lean_loop("pid-plain" if code == 1 else "smc", values[3] if code == 2 else -1.0)
+    z_refs, z_ref_dots, z_ref_ddots = references
+    zs, z_dots, u1s, z_end, z_dot_end = loop(
+        *(float(v) for v in x0),
+        n_steps,
+        z_refs,
+        z_ref_dots,
+        z_ref_ddots,
+        values,
+        bound,
+        float(plant.mass),
+        float(plant.g),
+        plant_step,
+        math.tanh,
+    )
+    kept = len(zs)
+    diverged, divergence_time = kept < n_steps, kept * plant_step if kept < n_steps else math.nan
+    final = False
+    if not diverged:
+        error = z_end - z_refs[n_steps]
+        if -bound <= error <= bound and (z_end + z_dot_end) * 0.0 == 0.0:
+            final = True
+        else:
+            diverged, divergence_time = True, n_steps * plant_step
+    # fromiter: half np.array's time on a list of floats
+    z = np.fromiter(zs, float, kept)
+    z_dot = np.fromiter(z_dots, float, kept)
+    error = z - reference_arrays[0][:kept]
+    rate = z_dot - reference_arrays[1][:kept]
+    if code == 1:
+        kp, ki, kd, dt, hover = values[:5]
+        signal = np.cumsum(ki * dt * error)
+        command = hover + kp * error + kd * rate + signal
+        controller._integral = float(signal[-1]) if kept else 0.0
+    else:
+        signal = rate + values[2] * error
+        command = np.fromiter(u1s, float, kept)
+        controller._s = float(signal[-1]) if kept else 0.0
+    # the loop's running sum (sequential, as cumsum) and maximum over the control steps
+    variation = float(np.cumsum(np.abs(np.diff(command)))[-1]) if kept > 1 else 0.0
+    peak = float(command.max()) if kept else -math.inf
+    n_rec = n_steps + 1
+    rows = kept + final
+    state = np.full((n_rec, 2), math.nan)
+    state[:kept, 0] = z
+    state[:kept, 1] = z_dot
+    u1_commanded = np.full(n_rec, math.nan)
+    u1_commanded[:kept] = command
+    recorded = np.full(n_rec, math.nan)
+    recorded[:kept] = signal
+    if final:
+        # the last record holds the final state with the last sample's command and signal
+        state[kept] = z_end, z_dot_end
+        u1_commanded[kept] = command[-1]
+        recorded[kept] = signal[-1]
+    inputs = np.full((n_rec, 4), math.nan)
+    inputs[:rows, 0] = u1_commanded[:rows]
+    inputs[:rows, 1:] = 0.0
+    signals = {signal_name: recorded} if signal_name is not None and kept else {}
+    return {
+        "state": state,
+        "u": inputs,
+        "u1_commanded": u1_commanded,
+        "diverged": diverged,
+        "divergence_time": divergence_time,
+        "signals": signals,
+        "peak_thrust": peak,
+        "control_total_variation": variation,
+        "time_at_limit": 0.0,
+    }
 
 
 def _run_hover_floats(

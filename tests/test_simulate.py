@@ -638,3 +638,51 @@ def test_reference_grid_is_shared_read_only_and_any_callable_still_works():
     by_callable = simulate(PID(P), ramp, 0.5, record_step=0.01)
     np.testing.assert_array_equal(by_callable.z_ref, -0.5 * by_callable.t)
     assert by_callable.z[-1] < 0.0
+
+
+def _assert_identical(fast, slow):
+    for name in ("state", "u", "u1_commanded"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+    assert fast.signals.keys() == slow.signals.keys()
+    for key in fast.signals:
+        np.testing.assert_array_equal(fast.signals[key], slow.signals[key])
+    for name in ("peak_thrust", "control_total_variation", "time_at_limit", "divergence_time"):
+        np.testing.assert_equal(getattr(fast, name), getattr(slow, name))
+    assert fast.diverged == slow.diverged
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: PID(P),
+        lambda: PID(P, Kp=2.0, Ki=0.5, Kd=1.0),
+        lambda: SMC(P),
+        lambda: SMC(P, switching="sat"),
+        lambda: SMC(P, switching="tanh"),
+    ],
+)
+@pytest.mark.parametrize("case", ["step", "trapezoid", "falls mid-run", "falls at the end"])
+def test_lean_loop_is_the_float_loop_exactly(make, case, monkeypatch):
+    import quadanalysis.simulate as engine
+
+    reference, duration = Step(final=-1.0), 3.0
+    options: dict = {"jit": False}
+    if case == "trapezoid":
+        reference, duration = Trapezoid(target=-5.0, rate=1.0, t_start=0.5, hold=1.0), 6.0
+    elif case.startswith("falls"):
+        # twenty times the nominal mass: the vehicle drops out of a 1.5 m band
+        options.update(plant=HoverPlant(P, mass=20.0 * P.m), divergence_bound=1.5)
+        if case == "falls at the end":  # the run ends at the step that leaves the band
+            duration = simulate(make(), reference, 3.0, **options).divergence_time
+    lean = simulate(make(), reference, duration, **options)
+    monkeypatch.setattr(engine, "_LEAN_LOOP", False)
+    float_loop = simulate(make(), reference, duration, **options)
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", False)
+    generic = simulate(make(), reference, duration, **options)
+    _assert_identical(lean, float_loop)
+    _assert_identical(lean, generic)
+    if case.startswith("falls"):
+        assert lean.diverged and 0.0 < lean.divergence_time <= duration
+        if case == "falls at the end":
+            assert lean.divergence_time == pytest.approx(duration)
+            assert np.isfinite(lean.z[:-1]).all() and math.isnan(lean.z[-1])
