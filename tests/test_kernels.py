@@ -38,6 +38,7 @@ LAWS = {
     "open-loop": lambda p: OpenLoop(p, thrust=1.05 * p.hover_thrust),
 }
 PRESETS = ("os4", "os4-ii", "luukkonen-2011")
+P0 = QuadParams()
 
 
 def assert_equal_runs(a, b, tol=1e-12):
@@ -262,3 +263,38 @@ def test_the_kernels_tanh_is_libm_s_to_1e_15():
     assert np.all(np.abs(ours) <= 1.0)
     assert math.isnan(_tanh(math.nan))
     assert _tanh(math.inf) == 1.0 and _tanh(-math.inf) == -1.0
+
+
+def test_a_held_result_is_never_written_over_by_the_next_run():
+    first = simulate(PID(P0), Step(final=-1.0), 2.0, jit=True)
+    kept = first.state.copy(), first.u.copy(), first.u1_commanded.copy()
+    z_view = first.z  # a view alone must keep the block from being reused
+    del first
+    second = simulate(PID(P0, Kp=2.0), Step(final=-3.0), 2.0, jit=True)
+    assert not np.shares_memory(second.state, z_view)
+    np.testing.assert_array_equal(z_view, kept[0][:, 0])
+    assert not np.array_equal(second.z, z_view)
+
+
+def test_a_dropped_result_s_records_are_reused_for_the_next_run(monkeypatch):
+    # a fresh block's pages are faulted in as the kernel writes them (as slow as the run)
+    monkeypatch.setattr(compiled, "_RECORD_POOL", compiled._RecordPool())
+    address = simulate(PID(P0), Step(final=-1.0), 2.0, jit=True).state.ctypes.data
+    again = simulate(SMC(P0), Step(final=-2.0), 2.0, jit=True)
+    assert again.state.ctypes.data == address
+    reference = simulate(SMC(P0), Step(final=-2.0), 2.0, jit=False)
+    assert_equal_runs(again, reference)
+
+
+def test_runs_in_threads_get_their_own_records():
+    from concurrent.futures import ThreadPoolExecutor
+
+    gains = [1.0 + 0.5 * i for i in range(8)]
+
+    def run(kp):
+        return simulate(PID(P0, Kp=kp), Step(final=-1.0), 2.0, jit=True)
+
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(run, gains))
+    for kp, result in zip(gains, results, strict=True):
+        assert_equal_runs(result, simulate(PID(P0, Kp=kp), Step(final=-1.0), 2.0, jit=False))

@@ -24,6 +24,8 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
+import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -172,6 +174,51 @@ def _mass(plant: Any, n_runs: int) -> np.ndarray | None:
     return None
 
 
+class _RecordPool:
+    """Record blocks kept for the next run of the same size once nothing views them.
+
+    A fresh block's pages are faulted in as the kernel first writes them: for a 20 s run
+    recorded every 1 ms (1.3 MB) that cost as much as the kernel itself whenever the
+    allocator had handed the freed block back to the system (which other work between two
+    runs makes it do). A kept block is reused only when no array refers to it any more
+    (its reference count is the pool's alone), so a result the caller still holds is never
+    written over; the kernel writes every record, so what the block held does not matter.
+    Blocks above ``largest`` floats are not kept; at most ``entries`` are.
+    """
+
+    def __init__(self, entries: int = 4, largest: int = 1 << 20) -> None:
+        self.entries = entries
+        self.largest = largest
+        self._blocks: list[np.ndarray] = []
+        self._lock = threading.Lock()
+
+    def take(self, floats: int) -> np.ndarray:
+        if floats > self.largest:
+            return np.empty(floats)
+        blocks = self._blocks
+        with self._lock:
+            # blocks[i] straight into getrefcount: a loop variable would hold one more
+            for i in range(len(blocks)):
+                if blocks[i].size == floats and sys.getrefcount(blocks[i]) <= _UNUSED:
+                    blocks.append(blocks.pop(i))  # most recently used last
+                    return blocks[-1]
+            if len(blocks) >= self.entries:
+                for i in range(len(blocks)):
+                    if sys.getrefcount(blocks[i]) <= _UNUSED:  # drop an unused one, oldest first
+                        del blocks[i]
+                        break
+            block = np.empty(floats)
+            if len(blocks) < self.entries:
+                blocks.append(block)
+            return block
+
+
+#: References to a pooled block that nobody else holds: the pool's list and getrefcount's
+#: own argument.
+_UNUSED = 2
+_RECORD_POOL = _RecordPool()
+
+
 def _record_arrays(rows: int, n_rec: int, signal: bool) -> tuple[np.ndarray, ...]:
     """State (R, K, 2), inputs (R, K, 4), command (R, K) and signal (R or 0, K) records, as
     views of one uninitialised block.
@@ -183,7 +230,7 @@ def _record_arrays(rows: int, n_rec: int, signal: bool) -> tuple[np.ndarray, ...
     """
     size = rows * n_rec
     widths = (2, 4, 1, 1 if signal else 0)
-    block = np.empty(size * sum(widths))
+    block = _RECORD_POOL.take(size * sum(widths))
     out = []
     start = 0
     for width, shape in zip(
