@@ -17,8 +17,8 @@ from quadanalysis.formatting import (
     format_number,
     format_range,
     format_table,
+    reason_key,
 )
-from quadanalysis.stability.loops import reason_key
 
 __all__ = [
     "METRIC_INFO",

@@ -47,6 +47,7 @@ __all__ = [
     "format_complex_pairs",
     "format_range",
     "format_table",
+    "reason_key",
 ]
 
 Style = Literal["unicode", "ascii"]
@@ -297,3 +298,13 @@ def format_table(
     if header is not None:
         lines.insert(1, line(["-" * w for w in widths]))
     return "\n".join(lines)
+
+
+def reason_key(key: str) -> str:
+    """JSON key of the reason why ``key`` is None: the key without its unit suffix plus
+    ``_reason`` (``gain_margin_upper_db`` → ``gain_margin_upper_reason``)."""
+    for suffix in ("_db", "_deg", "_rad_s"):
+        if key.endswith(suffix):
+            key = key.removesuffix(suffix)
+            break
+    return f"{key}_reason"

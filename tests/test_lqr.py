@@ -85,6 +85,21 @@ def test_gain_equals_the_riccati_gain_computed_independently(
     assert np.all(controller.K < 0.0)  # more thrust lifts: z (down) decreases
 
 
+@pytest.mark.parametrize(
+    "weights",
+    [DEFAULT_WEIGHTS, {"q_z": 400.0, "q_z_dot": 2.0, "q_integral": 90.0, "r": 4.0}],
+)
+def test_gain_equals_python_control_s_dlqr(weights: dict) -> None:
+    import control
+
+    controller = LQR(PARAMS, dt=0.01, **weights)
+    A, B = _reference_model(PARAMS.m, 0.01)
+    Q = np.diag([weights["q_z"], weights["q_z_dot"], weights["q_integral"]])
+    K, P, _ = control.dlqr(A, B, Q, np.array([[weights["r"]]]))
+    np.testing.assert_allclose(controller.K, K, rtol=1e-9)
+    np.testing.assert_allclose(controller.P, P, rtol=1e-9)
+
+
 def test_default_gain_and_poles_are_the_documented_ones() -> None:
     controller = LQR(PARAMS)
     assert controller.sample_time == 0.01
@@ -344,9 +359,16 @@ def test_margins_agree_with_python_control_where_it_sees_them(evidence) -> None:
     loop = control.ss(controller.A_d, controller.B_d, controller.K, 0.0, controller.sample_time)
     gm, pm, sm, wpc, wgc, _ = control.stability_margins(loop)
     low, high = s.stable_gain_range
-    assert low == pytest.approx(gm, rel=1e-6)
+    # python-control's gm is ~2e-6 (relative) off its own crossover's loop value on some
+    # machines (-1/L(e^{jω T}) at its wpc); ours is checked to 1e-9 against the loop below
+    assert low == pytest.approx(gm, rel=1e-5)
     assert s.gain_margin_lower_crossover_rad_s == pytest.approx(wpc, rel=1e-6)
-    assert s.gain_margin_lower_db == pytest.approx(20 * math.log10(gm), rel=1e-6)
+    assert s.gain_margin_lower_db == pytest.approx(20 * math.log10(gm), rel=1e-5)
+    w = s.gain_margin_lower_crossover_rad_s
+    at_crossover = _direct_loop(controller.A_d, controller.B_d.reshape(3, 1), controller.K, w,
+                                controller.sample_time)  # fmt: skip
+    assert abs(at_crossover.imag) <= 1e-9 * abs(at_crossover)
+    assert low == pytest.approx(-1.0 / at_crossover.real, rel=1e-9)
     assert s.phase_margin_deg == pytest.approx(pm, rel=1e-6)
     assert s.gain_crossover_rad_s == pytest.approx(wgc, rel=1e-6)
     assert s.return_difference_min == pytest.approx(sm, rel=1e-5)
@@ -426,7 +448,9 @@ def test_stability_to_dict_is_strict_json(evidence) -> None:
         [[float(v.real), float(v.imag)] for v in s.closed_loop_eigenvalues]
     )
     assert data["stable_gain_range"] == list(s.stable_gain_range)
-    assert data["python_control"]["gm"] == pytest.approx(s.stable_gain_range[0], rel=1e-6)
+    assert data["python_control"]["gm"] == pytest.approx(
+        s.stable_gain_range[0], rel=1e-5
+    )  # python-control: ~2e-6 off (see above)
     assert len(data["series"]["omega_rad_s"]) == len(data["series"]["phase_deg"])
     assert data["series"]["phase_deg"][0] == pytest.approx(-270.0, abs=1.0)
     assert "stable" in data["verdict"] and "UNSTABLE" not in data["verdict"]

@@ -54,9 +54,7 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
-import control
 import numpy as np
-import scipy.optimize
 
 from quadanalysis.controllers.base import (
     AltitudeController,
@@ -249,7 +247,14 @@ def _dlqr(
         # extreme weights make the solver warn before it fails; the failure is reported below
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            K, P, _ = control.dlqr(A, B, Q, np.array([[r]]))
+            # scipy's Riccati solver and the gain formula, as control.dlqr computes them
+            # without slycot (a test holds the two equal): validating the [lqr] settings,
+            # which every command does, must not import python-control (~1.5 s)
+            import scipy.linalg
+
+            R = np.array([[r]])
+            P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+            K = np.linalg.solve(B.T @ P @ B + R, B.T @ P @ A)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
         raise ControllerConfigError(
             f"controller parameters {names} are invalid: the Riccati equation has no "
@@ -665,6 +670,8 @@ def _db(factor: float) -> float | None:
 
 def _roots(function: Any, grid: np.ndarray) -> list[float]:
     """Sign changes of ``function`` between grid points, refined by Brent's method."""
+    import scipy.optimize
+
     values = np.array([function(w) for w in grid])
     roots = []
     for i in np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]:
@@ -674,6 +681,8 @@ def _roots(function: Any, grid: np.ndarray) -> list[float]:
 
 def _minimum(function: Any, grid: np.ndarray, values: np.ndarray) -> tuple[float, float]:
     """Grid minimum refined between its neighbours; (argument, value)."""
+    import scipy.optimize
+
     index = int(np.argmin(values))
     best = (float(grid[index]), float(values[index]))
     low, high = grid[max(index - 1, 0)], grid[min(index + 1, grid.size - 1)]
@@ -711,6 +720,8 @@ def _kalman_equality_residual(
 def _python_control_margins(
     A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float
 ) -> dict[str, Any]:
+    import control
+
     loop = control.ss(A, B, K, np.zeros((1, 1)), dt)
     with warnings.catch_warnings(record=True) as caught:
         # at small T python-control warns and falls back to its frequency-data method; the

@@ -41,6 +41,8 @@ import control
 import numpy as np
 import scipy.optimize
 
+from quadanalysis.formatting import reason_key
+
 #: Frequency grid of the disk-margin and sensitivity searches, rad/s: 1e-3 to 1e3, 1000 points
 #: per decade (6001 points), refined locally by a bounded scalar optimizer. (The crossovers and
 #: gain limits need no grid: they are polynomial roots.)
@@ -342,16 +344,6 @@ class LoopMargins:
                     "extremum approached as w -> inf (not attained at any finite frequency)"
                 )
         return out
-
-
-def reason_key(key: str) -> str:
-    """JSON key of the reason why ``key`` is None: the key without its unit suffix plus
-    ``_reason`` (``gain_margin_upper_db`` → ``gain_margin_upper_reason``)."""
-    for suffix in ("_db", "_deg", "_rad_s"):
-        if key.endswith(suffix):
-            key = key.removesuffix(suffix)
-            break
-    return f"{key}_reason"
 
 
 def _finite_or_none(value: float | None) -> float | None:
