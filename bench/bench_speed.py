@@ -234,13 +234,19 @@ from quadanalysis.simulate import HoverPlant, simulate
 p = QuadParams()
 sizes = [int(v) for v in sys.argv[1:]]
 out = {}
-simulate(PID(p), Step(final=-1.0), 0.1, batch_size=600, record_runs=(), metrics=True)
+# warm-up of both kernels (loading the threaded one from numba's cache takes ~0.3 s, which
+# would otherwise land in the first size's time): 600 runs of 0.1 s and of 4 s
+for warm in (0.1, 4.0):
+    simulate(PID(p), Step(final=-1.0), warm, batch_size=600, record_runs=(), metrics=True)
 for n in sizes:
     mass = p.m * np.random.default_rng(0).uniform(0.7, 1.3, n)
-    t0 = time.perf_counter()
-    r = simulate(PID(p), Step(final=-1.0), 20.0, plant=HoverPlant(p, mass=mass),
-                 batch_size=n, record_step=0.01, record_runs=(), metrics=True)
-    out[n] = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(2 if n <= 30_000 else 1):  # the best of two where it is cheap
+        t0 = time.perf_counter()
+        r = simulate(PID(p), Step(final=-1.0), 20.0, plant=HoverPlant(p, mass=mass),
+                     batch_size=n, record_step=0.01, record_runs=(), metrics=True)
+        best = min(best, time.perf_counter() - t0)
+    out[n] = best
     assert np.isfinite(r.metrics["iae"]).all()
 out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps(out))

@@ -114,6 +114,7 @@ def test_batches_on_every_preset_and_scenario_equal_the_python_engine(preset, sc
 def test_many_runs_use_threads_and_give_the_same_numbers(monkeypatch):
     # Past the threading threshold the runs are shared among threads: same numbers.
     monkeypatch.setattr(compiled, "_PARALLEL_RUNS", 512)
+    monkeypatch.setattr(compiled, "_PARALLEL_WORK", 500_000)
     p = QuadParams.preset("os4")
     n = 600
     mass = p.m * np.linspace(0.7, 1.3, n)

@@ -46,9 +46,12 @@ __all__ = [
 
 ENV = "QUADANALYSIS_JIT"
 _ON, _OFF = ("", "1", "true", "yes", "on"), ("0", "false", "no", "off")
-# Threads for batches big enough to pay for them (and for compiling the threaded kernel,
-# some 10 s the first time).
-_PARALLEL_RUNS = 4096
+# Threads for batches big enough to pay for them: at least this many runs and this many
+# run-steps (about 10 ms of one thread's work; compiling the threaded kernel takes some 10 s
+# the first time, cached after). By work rather than by runs alone, so that batch time
+# stays linear in N instead of halving where the threads start.
+_PARALLEL_RUNS = 64
+_PARALLEL_WORK = 2_000_000
 _module: Any = None
 _compile_seconds: float | None = None
 
@@ -163,6 +166,10 @@ def _law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | 
     if kind is OpenLoop:
         return 0, np.array([controller.thrust]), 3, None
     return None
+
+
+def _threaded(n_runs: int, n_steps: int) -> bool:
+    return n_runs >= _PARALLEL_RUNS and n_runs * (n_steps + 1) >= _PARALLEL_WORK
 
 
 def _mass(plant: Any, n_runs: int) -> np.ndarray | None:
@@ -304,7 +311,7 @@ def run_hover(
     refs = np.ascontiguousarray(references, dtype=float)
     g = float(plant.g)
 
-    kernel = kernels.hover_runs_parallel if n >= _PARALLEL_RUNS else kernels.hover_runs
+    kernel = kernels.hover_runs_parallel if _threaded(n, n_steps) else kernels.hover_runs
 
     def advance(k_start: int, k_stop: int) -> None:
         kernel(
@@ -461,7 +468,7 @@ def run_hover_held(
     limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
     refs = np.ascontiguousarray(references, dtype=float)
     g = float(plant.g)
-    kernel = kernels.hover_runs_parallel if n >= _PARALLEL_RUNS else kernels.hover_runs
+    kernel = kernels.hover_runs_parallel if _threaded(n, n_steps) else kernels.hover_runs
     law = controller.altitude_thrust
     stride = max(1, n_steps // 20)
     n_ctrl = (n_steps - 1) // ctrl_ratio + 1  # samples at k = j·ctrl_ratio < n_steps
