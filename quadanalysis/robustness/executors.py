@@ -5,17 +5,17 @@ and yields each task's outcome as it finishes, in any order; the campaign puts t
 back in draw order, so the result is the same on every executor. A task that raises is yielded
 as a :class:`TaskFailure` (its error in one line) and the other tasks go on.
 
-=====================  ======================================================================
-executor               cost
-=====================  ======================================================================
-:class:`InProcess`     none beyond the work; one core
+=======================  ======================================================================
+executor                 cost
+=======================  ======================================================================
+:class:`InProcess`       none beyond the work; one core
 :class:`LocalProcesses`  ``workers`` processes (spawned: 1-2 s each to start and import the
-                       package); the settings (a few KB) pickled per task, the reduced
-                       columns (about 100 bytes a draw and controller) sent back
-:class:`Dask`          a Dask distributed scheduler, an existing one (``tcp://host:8786``, every
-                       worker with this package installed) or a ``LocalCluster`` bound to
-                       127.0.0.1; a few ms of scheduling per task on top of the process costs
-=====================  ======================================================================
+                         package); the settings (a few KB) pickled per task, the reduced
+                         columns (about 100 bytes a draw and controller) sent back
+:class:`Dask`            a Dask distributed scheduler, an existing one (``tcp://host:8786``, every
+                         worker with this package installed) or a ``LocalCluster`` bound to
+                         127.0.0.1; a few ms of scheduling per task on top of the process costs
+=======================  ======================================================================
 
 Dask is the optional extra ``distributed`` (``pip install "quadanalysis[distributed]"``);
 without it, asking for a scheduler raises :class:`ExecutorError` naming the extra.
