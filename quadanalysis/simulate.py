@@ -622,7 +622,7 @@ def simulate(
         t_rec, ref_rec = t_ctrl, ref_ctrl
     else:
         t_rec, ref_rec = _reference_grid(reference, n_rec, record_step)
-    z_ref, z_ref_dot, z_ref_ddot = ref_ctrl[:, 0], ref_ctrl[:, 1], ref_ctrl[:, 2]
+    z_ref, z_ref_dot = ref_ctrl[:, 0], ref_ctrl[:, 1]
     metric_setup = None
     if metrics:
         z_rec = np.ascontiguousarray(ref_rec[:, 0])
@@ -685,13 +685,14 @@ def simulate(
             x0=x0,
             n_steps=n_steps,
             plant_step=plant_step,
-            references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()),
+            references=_reference_lists(reference, n_ctrl, controller.sample_time, ref_ctrl),
             bound=float(divergence_bound),
         )
     if recorded is None:
         engine = _run_single if batch_size is None else _run_batch
         recorded = engine(
-            references=(z_ref.tolist(), z_ref_dot.tolist(), z_ref_ddot.tolist()), **options
+            references=_reference_lists(reference, n_ctrl, controller.sample_time, ref_ctrl),
+            **options,
         )
     metric_rows = recorded.pop("metric_rows", None)
     online_metrics = None
@@ -770,6 +771,27 @@ def _reference_grid(reference: Any, n: int, step: float) -> tuple[np.ndarray, np
             _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
         _GRID_CACHE[key] = (t, table)
     return t, table
+
+
+_LIST_CACHE: dict[tuple, tuple[list, list, list]] = {}
+
+
+def _reference_lists(
+    reference: Any, n: int, step: float, table: np.ndarray
+) -> tuple[list, list, list]:
+    """(z_d, ż_d, z̈_d) of ``table`` as lists of floats, for the Python loops; kept beside
+    :func:`_reference_grid`'s table for a frozen reference (three ``tolist`` of a 20 s run at
+    1 ms cost a tenth of the run). The loops only read them."""
+    key = (reference, n, float(step)) if isinstance(reference, Reference) else None
+    cached = _LIST_CACHE.get(key) if key is not None else None
+    if cached is not None:
+        return cached
+    lists = (table[:, 0].tolist(), table[:, 1].tolist(), table[:, 2].tolist())
+    if key is not None and n <= _GRID_CACHE_MAX_SAMPLES:
+        if len(_LIST_CACHE) >= _GRID_CACHE_ENTRIES:
+            _LIST_CACHE.pop(next(iter(_LIST_CACHE)))
+        _LIST_CACHE[key] = lists
+    return lists
 
 
 def _reference_table(reference: Any, t: np.ndarray) -> np.ndarray:
@@ -978,7 +1000,7 @@ u1 = hover + kp * error + kd * (z_dot - z_d_dot) + integral
 error_rate = z_dot - z_d_dot
 s = error_rate + c * error
 SWITCH
-u1 = (mass_nominal / 1.0) * (kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot)
+u1 = mass_over_one * (kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot)
 record_u1(u1)
 """,
 }
@@ -1014,6 +1036,7 @@ def _lean_loop(law: str, switch: float):
             "kp, ki, kd, dt, hover, filtered, tf, aw, aw_low, aw_high, tt = parameters\n"
             "ka, kb, c, phi, mass_nominal, g_nominal = kp, ki, kd, hover, filtered, tf\n"
             "ki_dt = ki * dt\n"
+            "mass_over_one = mass_nominal / 1.0\n"
             "half_h2 = 0.5 * h * h\n"
             "integral = 0.0\n"
             "zs, z_dots, u1s = [], [], []\n"
@@ -1082,21 +1105,26 @@ def _run_hover_lean(
     peak = float(command.max()) if kept else -math.inf
     n_rec = n_steps + 1
     rows = kept + final
-    state = np.full((n_rec, 2), math.nan)
+    # empty, then every entry written once: np.full would write each twice
+    state = np.empty((n_rec, 2))
     state[:kept, 0] = z
     state[:kept, 1] = z_dot
-    u1_commanded = np.full(n_rec, math.nan)
+    u1_commanded = np.empty(n_rec)
     u1_commanded[:kept] = command
-    recorded = np.full(n_rec, math.nan)
+    recorded = np.empty(n_rec)
     recorded[:kept] = signal
     if final:
         # the last record holds the final state with the last sample's command and signal
         state[kept] = z_end, z_dot_end
         u1_commanded[kept] = command[-1]
         recorded[kept] = signal[-1]
-    inputs = np.full((n_rec, 4), math.nan)
+    state[rows:] = math.nan
+    u1_commanded[rows:] = math.nan
+    recorded[rows:] = math.nan
+    inputs = np.empty((n_rec, 4))
     inputs[:rows, 0] = u1_commanded[:rows]
     inputs[:rows, 1:] = 0.0
+    inputs[rows:] = math.nan
     signals = {signal_name: recorded} if signal_name is not None and kept else {}
     return {
         "state": state,
