@@ -299,3 +299,14 @@ def test_runs_in_threads_get_their_own_records():
         results = list(pool.map(run, gains))
     for kp, result in zip(gains, results, strict=True):
         assert_equal_runs(result, simulate(PID(P0, Kp=kp), Step(final=-1.0), 2.0, jit=False))
+
+
+def test_the_kernels_tanh_of_a_ratio_is_libm_s_to_1e_15():
+    from quadanalysis.compiled.hover import _tanh_of_ratio
+
+    rng = np.random.default_rng(7)
+    for phi in (1e-3, 0.05, 0.1, 1.0, 7.0):
+        s = np.concatenate([rng.normal(0.0, 3.0 * phi, 20_000), [0.0, 40.0 * phi, -45.0 * phi]])
+        ours = np.array([_tanh_of_ratio(float(v), 2.0 / phi) for v in s])
+        assert np.max(np.abs(ours - np.tanh(s / phi))) <= 1e-15
+    assert math.isnan(_tanh_of_ratio(math.nan, 20.0))

@@ -89,6 +89,19 @@ def _tanh(x):
 
 
 @njit(inline="always", **_JIT)
+def _tanh_of_ratio(s, two_over_phi):
+    """tanh(s/φ) as :func:`_tanh` with 2/φ given: a product where s/φ and 2·x were a
+    division and a product on the SMC's critical path (error below 1e-15 as well)."""
+    y = s * two_over_phi
+    if y > 2.0 * _TANH_SATURATES:
+        return 1.0
+    if y < -2.0 * _TANH_SATURATES:
+        return -1.0
+    e = math.exp(y)
+    return (e - 1.0) / (e + 1.0)
+
+
+@njit(inline="always", **_JIT)
 def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
     """(U1 commanded, recorded signal, new law state s0..s2) of one sample.
 
@@ -134,17 +147,15 @@ def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
         switch = par[S_SWITCH]
         if switch == 0.0:
             sw = (1.0 if s > 0.0 else 0.0) - (1.0 if s < 0.0 else 0.0)
+        elif switch == 1.0:
+            # min(max(s/φ, -1), 1) of the float path, NaN kept as NaN.
+            sw = s / par[S_PHI]
+            if -1.0 > sw:
+                sw = -1.0
+            if sw > 1.0:
+                sw = 1.0
         else:
-            ratio = s / par[S_PHI]
-            if switch == 1.0:
-                # min(max(ratio, -1), 1) of the float path, NaN kept as NaN.
-                sw = ratio
-                if -1.0 > sw:
-                    sw = -1.0
-                if sw > 1.0:
-                    sw = 1.0
-            else:
-                sw = _tanh(ratio)
+            sw = _tanh_of_ratio(s, 2.0 / par[S_PHI])
         # Level attitude on the hover plant: the divisor cos φ cos θ is exactly 1.
         thrust = (par[S_M] / 1.0) * (
             par[S_KB] * s + par[S_KA] * sw + c * error_rate + par[S_G] - z_d_ddot
@@ -680,6 +691,7 @@ def _hover_vector(
     has_signal = rec_sig.shape[0] > 0
     kp, ki, kd, dt, hover = law_par[P_KP], law_par[P_KI], law_par[P_KD], law_par[P_DT], law_par[4]
     ka, kb, c, switch, phi = law_par[S_KA], law_par[S_KB], law_par[S_C], law_par[3], law_par[4]
+    two_over_phi = 2.0 / phi
     m_nominal, g_nominal, constant = law_par[S_M], law_par[S_G], law_par[0]
     phase_c = k_start % ctrl_ratio
     phase_r = k_start % rec_ratio
@@ -731,7 +743,7 @@ def _hover_vector(
                         sw = -1.0 if -1.0 > sw else sw
                         sw = 1.0 if sw > 1.0 else sw
                     else:
-                        sw = _tanh(s / phi)
+                        sw = _tanh_of_ratio(s, two_over_phi)
                     u1_cmd[l] = (m_nominal / 1.0) * (
                         kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot
                     )
