@@ -229,6 +229,78 @@ class CvxpyReplay:
         return len(self.calls)
 
 
+class DoMPCReplay:
+    """The active window through a do-mpc MPC of the same plant, horizon, weights and thrust
+    bounds, solved by IPOPT (do-mpc's default): states (z, ż, U1_prev), input ΔU1, stage cost
+    (z − z_d)² + r_w ΔU1², 0 ≤ U1 ≤ U1_max, Np = 80 steps of Δt. do-mpc has no control
+    horizon: every one of its Np moves is free (ours: Nc = 3), so its moves differ from ours
+    and only the time per call is compared. None when do-mpc is not installed."""
+
+    def __init__(self, mpc: MPC, trace: Trace, span: slice, calls: int = 5) -> None:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # do-mpc warns about its optional features
+            import do_mpc
+        p = mpc.params
+        dt, m, g = mpc.sample_time, p.m, p.g
+        model = do_mpc.model.Model("discrete")
+        z = model.set_variable("_x", "z")
+        z_dot = model.set_variable("_x", "z_dot")
+        u_prev = model.set_variable("_x", "u_prev")
+        du = model.set_variable("_u", "du")
+        reference = model.set_variable("_tvp", "z_d")
+        acceleration = g - (u_prev + du) / m
+        model.set_rhs("z", z + dt * z_dot + 0.5 * dt * dt * acceleration)
+        model.set_rhs("z_dot", z_dot + dt * acceleration)
+        model.set_rhs("u_prev", u_prev + du)
+        model.setup()
+        controller = do_mpc.controller.MPC(model)
+        controller.set_param(
+            n_horizon=mpc.Np, t_step=dt, store_full_solution=False,
+            nlpsol_opts={"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0},
+        )  # fmt: skip
+        controller.set_objective(lterm=(z - reference) ** 2, mterm=(z - reference) ** 2)
+        controller.set_rterm(du=mpc.r_w)
+        controller.bounds["lower", "_x", "u_prev"] = 0.0
+        controller.bounds["upper", "_x", "u_prev"] = p.U1_max
+        template = controller.get_tvp_template()
+        self._z_d = float(trace.z_d[span.start])
+
+        def tvp(_t: float) -> Any:
+            template["_tvp", :, "z_d"] = self._z_d
+            return template
+
+        controller.set_tvp_fun(tvp)
+        controller.setup()
+        self.controller = controller
+        stop = min(span.stop, span.start + calls)
+        self.calls = [
+            (np.array([trace.z[k], trace.z_dot[k], trace.u_prev[k]]), float(trace.z_d[k]))
+            for k in range(span.start, stop)
+        ]
+        controller.x0 = self.calls[0][0]
+        controller.set_initial_guess()
+        self.out: list[float] = []
+
+    def __call__(self) -> list[float]:
+        out = []
+        for x, z_d in self.calls:
+            self._z_d = z_d
+            out.append(float(x[2] + self.controller.make_step(x)[0, 0]))
+        self.out = out
+        return out
+
+    def __len__(self) -> int:
+        return len(self.calls)
+
+
+def do_mpc_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("do_mpc") is not None
+
+
 def cvxpy_solvers() -> list[str]:
     """cvxpy solvers available for the comparison ([] when cvxpy is not installed)."""
     try:
@@ -341,6 +413,47 @@ def run(quick: bool = False) -> Section:
                     note="cvxpy/solver not installed (optional bench extra)",
                 )
             )
+    if do_mpc_available():
+        # a few calls each (IPOPT takes milliseconds), interleaved with ours
+        pair = {
+            "osqp_active": MPCReplay(mpc, active_trace, active_span),
+            "do_mpc": DoMPCReplay(mpc, active_trace, active_span),
+        }
+        paired = measure_group(
+            pair,
+            repeats=5 if quick else 10,
+            warmup=1,
+            setups={"osqp_active": pair["osqp_active"].setup},
+            per={k: float(len(f)) for k, f in pair.items()},
+            scale=1e6,
+            unit="µs",
+        )
+        rows.append(
+            Row(
+                SECTION,
+                "do-mpc + IPOPT (same plant, Np, weights, bounds; every move free)",
+                paired["do_mpc"],
+                note="its own formulation: moves differ from ours",
+            )  # fmt: skip
+        )
+        rows.append(
+            Row(
+                SECTION,
+                "speed-up vs do-mpc + IPOPT",
+                ratio_stats(paired["do_mpc"], paired["osqp_active"]),
+                (">=", 1000.0),
+            )
+        )
+    else:
+        rows.append(
+            Row(
+                SECTION,
+                "do-mpc + IPOPT",
+                None,
+                status="n/a",
+                note="do-mpc not installed (optional bench extra)",
+            )  # fmt: skip
+        )
     details = {
         "design": {
             "Np": mpc.Np,

@@ -218,6 +218,18 @@ def test_cvxpy_solves_the_same_qp(mpc_traces, solver):
     np.testing.assert_allclose(out, active.u1[span], atol=1e-4)
 
 
+def test_do_mpc_solves_the_climb_at_the_thrust_bound(mpc_traces):
+    pytest.importorskip("do_mpc")
+    mpc, active, _ = mpc_traces
+    span = bench_mpc.window(active.active)
+    replay = bench_mpc.DoMPCReplay(mpc, active, span, calls=3)
+    out = np.array(replay())
+    # the 20 m climb's first samples: full thrust, as ours (the upper bound binds)
+    assert len(replay) == 3
+    np.testing.assert_allclose(out, mpc.params.U1_max, rtol=1e-6)
+    np.testing.assert_allclose(out, active.u1[span][:3], rtol=1e-6)
+
+
 def test_driver_accepts_other_result_shapes():
     from bench import run as driver
 
