@@ -645,6 +645,9 @@ def simulate(
         metric_setup=metric_setup,
     )
     recorded = None
+    full_spec = compiled.full_spec(controller, plant)  # the 6-DOF plants (compiled.sixdof)
+    if full_spec is not None and compiled.enabled(jit):
+        recorded = compiled.run_full(spec=full_spec, references=ref_ctrl, **options)
     spec = compiled.law_spec(controller, plant)
     if spec is not None and compiled.enabled(jit):
         recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)

@@ -594,3 +594,24 @@ def run_hover_held(
     if metric_on:
         out["metric_rows"] = met
     return out
+
+
+# ---------------------------------------------------------------- the 6-DOF plants (issue 13)
+# FullPlant and DisturbedFullPlant runs: quadanalysis.compiled.sixdof (the driver, numba-free
+# at import) and quadanalysis.compiled.full (the kernels). Kept apart from the hover code above.
+
+
+def full_spec(controller: Any, plant: Any) -> dict[str, Any] | None:
+    """What a compiled 6-DOF run of the pair needs, or None when the kernels do not cover it
+    (:func:`quadanalysis.compiled.sixdof.full_spec`)."""
+    from quadanalysis.compiled import sixdof
+
+    return sixdof.full_spec(controller, plant)
+
+
+def run_full(**options: Any) -> dict[str, Any] | None:
+    """The engine's result dict of a 6-DOF run from the compiled kernel, or None
+    (:func:`quadanalysis.compiled.sixdof.run_full`)."""
+    from quadanalysis.compiled import sixdof
+
+    return sixdof.run_full(**options)
