@@ -172,7 +172,8 @@ class ShiftedPID(PID):
 def test_what_the_kernels_do_not_cover_runs_on_the_python_engine():
     p = QuadParams.preset("os4")
     assert simulate(ShiftedPID(p), Step(final=-1.0), 0.5).engine == "python"
-    full = simulate(SMC(p), Step(final=-1.0), 0.5, plant=FullPlant(p), x0=np.zeros(12))
+    # the 6-DOF plant has its own kernels (tests/test_compiled_full.py); a subclassed law not
+    full = simulate(ShiftedPID(p), Step(final=-1.0), 0.5, plant=FullPlant(p), x0=np.zeros(12))
     assert full.engine == "python"
     assert simulate(PID(p), Step(final=-1.0), 0.5).engine == "compiled"
 
