@@ -393,3 +393,38 @@ def test_random_attitudes_and_vehicles_equal_the_python_engine(
     fast, slow = both(lambda: LAWS[law](p, attitude), 0.6, plant=plant, x0=x0,
                       saturate=saturate, record_step=0.002)  # fmt: skip
     assert_equal_runs(fast, slow)
+
+
+def test_without_numba_the_python_engine_runs(monkeypatch):
+    from quadanalysis import compiled
+
+    monkeypatch.setattr(compiled, "available", lambda: False)
+    p = QuadParams.preset("os4")
+    result = simulate(PID(p, attitude=PDAttitude(p)), REFERENCE, 0.2, plant=FullPlant(p), jit=True)
+    assert result.engine == "python"
+
+
+def test_a_slow_python_law_alone_is_held_and_batch_progress_is_the_same():
+    from quadanalysis.controllers.mpc import MPC
+
+    p = QuadParams.preset("os4")
+    attitude = PDAttitude(p, natural_frequency=2.0)  # slow enough for a 50 ms sample
+    fast, slow = both(lambda: MPC(p, attitude=attitude), 1.0, plant=FullPlant(p), x0=tilted(0.05))
+    assert_equal_runs(fast, slow)
+    x0, plant = _batch_setup(p, 6, seed=2)
+    seen = {True: [], False: []}
+    results = {
+        jit: simulate(
+            PID(p, attitude=attitude),
+            REFERENCE,
+            1.0,
+            plant=plant,
+            x0=x0,
+            jit=jit,
+            progress=seen[jit].append,
+        )  # fmt: skip
+        for jit in (True, False)
+    }
+    assert results[True].engine == "compiled"
+    assert seen[True] == seen[False] and len(seen[True]) == 21
+    assert_equal_runs(results[True], results[False])
