@@ -13,6 +13,11 @@
   least every :data:`HELD_MIN_RATIO` plant steps runs in Python at its samples while the
   kernel steps the plant in between (:func:`run_hover_held`).
 
+The 6-DOF plants (:class:`~quadanalysis.simulate.FullPlant`,
+:class:`~quadanalysis.robustness.plants.DisturbedFullPlant`) with the PD attitude stabilizer
+run on the kernels of :mod:`quadanalysis.compiled.full` (:func:`full_spec` says which,
+:mod:`quadanalysis.compiled.sixdof` drives them).
+
 Anything else runs on the pure-Python engine, with the same results (tests hold the two
 paths equal to 1e-12). numba is imported only when a compiled run is first asked for, so
 ``import quadanalysis`` does not pay for it; the kernels are cached on disk after the first
