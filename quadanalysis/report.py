@@ -17,7 +17,8 @@ import concurrent.futures
 import math
 import os
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -665,6 +666,84 @@ def _import_weasyprint() -> Any:
     return weasyprint
 
 
+#: The PNG colour type of 8-bit RGB (IHDR), and the chunk layout: length, type, data, CRC.
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_RGB = 2
+
+
+def png_pixel_data(data: bytes) -> bytes | None:
+    """The zlib stream of an 8-bit RGB, non-interlaced PNG (its IDAT chunks joined): what a
+    PDF image with ``/FlateDecode`` and the PNG predictors (``/Predictor 15``, ``/Colors 3``)
+    stores. None for any other PNG (or anything else).
+
+    Parameters
+    ----------
+    data : bytes
+        A PNG file.
+
+    Returns
+    -------
+    bytes or None
+    """
+    if not data.startswith(_PNG_SIGNATURE):
+        return None
+    position, idat = len(_PNG_SIGNATURE), []
+    while position + 8 <= len(data):
+        length = int.from_bytes(data[position : position + 4], "big")
+        kind = data[position + 4 : position + 8]
+        body = data[position + 8 : position + 8 + length]
+        if len(body) != length:
+            return None
+        if kind == b"IHDR":
+            # width, height (4 bytes each), bit depth, colour type, compression, filter,
+            # interlace
+            if length != 13 or tuple(body[8:13]) != (8, _PNG_RGB, 0, 0, 0):
+                return None
+        elif kind == b"IDAT":
+            idat.append(body)
+        elif kind in (b"PLTE", b"tRNS"):
+            return None
+        elif kind == b"IEND":
+            break
+        position += 12 + length
+    return b"".join(idat) if idat else None
+
+
+@contextmanager
+def _png_passthrough() -> Iterator[None]:
+    """While the block runs, weasyprint embeds an 8-bit RGB PNG's pixel data as it is.
+
+    weasyprint (``RasterImage._get_png_data``) decodes every PNG and compresses it again at
+    zlib's default level to take its IDAT chunks, about 1.5 s for the report's 29 figures;
+    for the RGB PNGs the figures are (:func:`quadanalysis.figures.style.figure_png`) those
+    chunks are already what the PDF stores, so they are taken from the file. Any other image,
+    or a weasyprint without that method, goes the usual way.
+    """
+    try:
+        from weasyprint.images import RasterImage
+
+        original = RasterImage.__dict__["_get_png_data"]
+        encode = original.__func__
+    except (ImportError, KeyError, AttributeError):
+        yield
+        return
+
+    def pixel_data(pillow_image: Any) -> bytes:
+        source = getattr(pillow_image, "fp", None)
+        if (getattr(pillow_image, "format", None) == "PNG" and pillow_image.mode == "RGB"
+                and hasattr(source, "getvalue")):  # fmt: skip
+            data = png_pixel_data(source.getvalue())
+            if data is not None:
+                return data
+        return encode(pillow_image)
+
+    RasterImage._get_png_data = staticmethod(pixel_data)
+    try:
+        yield
+    finally:
+        RasterImage._get_png_data = original
+
+
 def render_pdf(html: str) -> bytes:
     """Render the report HTML to PDF bytes with weasyprint (no network access).
 
@@ -696,7 +775,8 @@ def render_pdf(html: str) -> bytes:
     previous = os.environ.get("SOURCE_DATE_EPOCH")
     os.environ["SOURCE_DATE_EPOCH"] = str(source_date_epoch())
     try:
-        return document.write_pdf()
+        with _png_passthrough():
+            return document.write_pdf()
     finally:
         if previous is None:
             del os.environ["SOURCE_DATE_EPOCH"]

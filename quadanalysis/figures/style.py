@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -158,17 +159,40 @@ def new_figure(width: float = FIGURE_WIDTH, height: float = 4.6) -> Figure:
     return fig
 
 
+def _png(fig: Figure) -> bytes:
+    """PNG bytes of ``fig`` at :data:`PNG_DPI` (running its layout): 8-bit RGB, no alpha.
+
+    The figure is drawn on an opaque white face, so an alpha channel would only say 255
+    everywhere; without it the file is smaller and weasyprint can embed its pixel data in the
+    PDF as it is (:func:`quadanalysis.report.render_pdf`) instead of decoding it, splitting
+    off the alpha and compressing both again. A pixel that is not opaque (a transparent face)
+    is composited on white, as a viewer would show it. zlib level 1: encoding at the default
+    level was 40 % of a figure's PNG time, for files about 10 % smaller.
+    """
+    from PIL import Image
+
+    fig.savefig(io.BytesIO(), format="rgba", dpi=PNG_DPI)
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
+    if rgba[..., 3].min() < 255:
+        face = Image.new("RGBA", image.size, "white")
+        image = Image.alpha_composite(face, Image.fromarray(np.ascontiguousarray(rgba), "RGBA"))
+        image = image.convert("RGB")
+    png = io.BytesIO()
+    # no text chunk (PNG_METADATA: no "Software"), the resolution as matplotlib writes it
+    image.save(png, format="png", dpi=(PNG_DPI, PNG_DPI), compress_level=PNG_COMPRESSION)
+    return png.getvalue()
+
+
 def figure_png(fig: Figure) -> bytes:
     """Render ``fig`` to PNG (running its layout), and leave it ready for :func:`figure_svg`
     with that layout kept: the SVG of a figure rendered this way, in this process or after
     pickling in another, is the one :func:`figure_bytes` gives."""
     with style_context():
-        png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA),
-                    pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
+        png = _png(fig)
         if fig.get_layout_engine() is not None:
             fig.set_layout_engine("none")
-    return png.getvalue()
+    return png
 
 
 def figure_svg(fig: Figure) -> bytes:
@@ -192,11 +216,7 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
         ``{"svg": bytes, "png": bytes}``.
     """
     with style_context():
-        png = io.BytesIO()
-        # zlib level 1: encoding at the default level was 40 % of a figure's PNG time, for
-        # files about 10 % smaller
-        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA),
-                    pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
+        png = _png(fig)
         # The PNG draw ran the layout engine; keep its result for the SVG instead of running
         # the (costly) constrained layout a second time, then restore the engine.
         engine = fig.get_layout_engine()
@@ -208,7 +228,7 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
         finally:
             if engine is not None:
                 fig.set_layout_engine(engine)
-    return {"svg": svg.getvalue(), "png": png.getvalue()}
+    return {"svg": svg.getvalue(), "png": png}
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:

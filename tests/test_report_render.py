@@ -1,0 +1,146 @@
+"""The fast paths of the report's rendering: RGB figure PNGs, and their pixel data embedded
+in the PDF as it is."""
+
+from __future__ import annotations
+
+import io
+import zlib
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from quadanalysis.figures.style import (
+    PNG_DPI,
+    figure_bytes,
+    figure_png,
+    figure_svg,
+    new_figure,
+    style_context,
+)
+from quadanalysis.report import _png_passthrough, png_pixel_data
+
+
+def _figure(face: str = "white"):
+    with style_context():
+        fig = new_figure(4.0, 2.5)
+        fig.set_facecolor(face)
+        ax = fig.add_subplot()
+        t = np.linspace(0.0, 2.0, 400)
+        ax.plot(t, np.sin(8 * t), label="sin")
+        ax.fill_between(t, -0.5, 0.5, alpha=0.3)
+        ax.set_xlabel("time t (s)")
+        ax.set_title("a title")
+    return fig
+
+
+def _matplotlib_png(fig) -> bytes:
+    """The PNG matplotlib itself writes (RGBA)."""
+    with style_context():
+        out = io.BytesIO()
+        fig.savefig(out, format="png", dpi=PNG_DPI)
+    return out.getvalue()
+
+
+def _interlaced(data: bytes) -> bytes:
+    """``data`` marked Adam7-interlaced (Pillow never writes one): the IHDR's last byte."""
+    at = 8 + 8 + 12  # signature, IHDR length and type, width height depth type compr. filter
+    return data[:at] + b"\x01" + data[at + 1 :]
+
+
+def _png(array: np.ndarray, mode: str, **options) -> bytes:
+    out = io.BytesIO()
+    Image.fromarray(array, mode).save(out, format="png", **options)
+    return out.getvalue()
+
+
+def test_figure_png_is_rgb_with_matplotlibs_pixels():
+    png = figure_png(_figure())
+    image = Image.open(io.BytesIO(png))
+    assert image.mode == "RGB" and image.format == "PNG"
+    assert round(image.info["dpi"][0]) == PNG_DPI
+    assert b"tEXt" not in png and b"iTXt" not in png  # no Software entry, no date
+    reference = Image.open(io.BytesIO(_matplotlib_png(_figure()))).convert("RGBA")
+    assert np.asarray(reference)[..., 3].min() == 255  # an opaque figure
+    assert np.array_equal(np.asarray(image), np.asarray(reference)[..., :3])
+
+
+def test_figure_png_composites_a_transparent_face_on_white(monkeypatch):
+    from quadanalysis.figures import style
+
+    monkeypatch.setitem(style.RC_PARAMS, "savefig.facecolor", "none")  # a see-through face
+    png = figure_png(_figure(face="none"))
+    image = np.asarray(Image.open(io.BytesIO(png)))
+    assert image.shape[2] == 3
+    # the corner (no axes there) is the white a viewer shows under a transparent face
+    assert (image[0, 0] == 255).all()
+    reference = np.asarray(Image.open(io.BytesIO(_matplotlib_png(_figure(face="none")))))
+    assert reference[0, 0, 3] == 0
+
+
+def test_figure_bytes_deterministic_and_same_as_png_then_svg():
+    first, second = figure_bytes(_figure()), figure_bytes(_figure())
+    assert first == second
+    fig = _figure()
+    assert figure_png(fig) == first["png"]
+    assert figure_svg(fig) == first["svg"]
+
+
+def test_png_pixel_data_is_the_idat_stream_of_an_rgb_png():
+    rng = np.random.default_rng(3)
+    pixels = rng.integers(0, 256, size=(37, 53, 3), dtype=np.uint8)
+    data = png_pixel_data(_png(pixels, "RGB", compress_level=1))
+    assert data is not None
+    raw = zlib.decompress(data)
+    # one filter byte and 3 bytes a pixel per row: what /Predictor 15 /Colors 3 reads
+    assert len(raw) == 37 * (1 + 53 * 3)
+    # a large image is written in several IDAT chunks: all of them, in order
+    big = rng.integers(0, 256, size=(400, 500, 3), dtype=np.uint8)
+    big_png = _png(big, "RGB", compress_level=0)
+    assert big_png.count(b"IDAT") > 1
+    assert len(zlib.decompress(png_pixel_data(big_png))) == 400 * (1 + 500 * 3)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        _png(np.zeros((4, 5, 4), dtype=np.uint8), "RGBA"),
+        _png(np.zeros((4, 5), dtype=np.uint8), "L"),
+        _interlaced(_png(np.zeros((40, 50, 3), dtype=np.uint8), "RGB")),
+        _png(np.zeros((4, 5, 3), dtype=np.uint8), "RGB", transparency=(0, 0, 0)),
+        b"GIF89a not a png",
+        b"",
+    ],
+    ids=["rgba", "grey", "interlaced", "transparency", "not-png", "empty"],
+)
+def test_png_pixel_data_refuses_what_the_pdf_cannot_take_as_it_is(data):
+    assert png_pixel_data(data) is None
+
+
+def test_truncated_png_is_refused():
+    data = _png(np.zeros((4, 5, 3), dtype=np.uint8), "RGB")
+    assert png_pixel_data(data[:-20]) is None
+
+
+def test_passthrough_embeds_the_figure_pixels_and_is_restored():
+    weasyprint = pytest.importorskip("weasyprint")
+    from weasyprint.images import RasterImage
+
+    original = RasterImage.__dict__["_get_png_data"]
+    png = figure_png(_figure())
+    idat = png_pixel_data(png)
+    with _png_passthrough():
+        assert RasterImage._get_png_data(Image.open(io.BytesIO(png))) == idat
+        # an RGBA image goes weasyprint's own way
+        rgba = Image.open(io.BytesIO(_matplotlib_png(_figure())))
+        assert RasterImage._get_png_data(rgba) == original.__func__(rgba)
+        import base64
+
+        html = (
+            "<html><body><img style='width:10cm' src='data:image/png;base64,"
+            + base64.b64encode(png).decode("ascii")
+            + "'></body></html>"
+        )
+        pdf = weasyprint.HTML(string=html).write_pdf()
+    assert idat in pdf  # stored as it is, not compressed again
+    assert RasterImage.__dict__["_get_png_data"] is original
