@@ -144,3 +144,26 @@ def test_passthrough_embeds_the_figure_pixels_and_is_restored():
         pdf = weasyprint.HTML(string=html).write_pdf()
     assert idat in pdf  # stored as it is, not compressed again
     assert RasterImage.__dict__["_get_png_data"] is original
+
+
+def test_each_image_is_one_draw_and_the_layout_one_run(monkeypatch):
+    """savefig with a layout engine draws a figure twice (once only to lay it out); the
+    layout runs once before the PNG, and the PNG and the SVG are one draw each."""
+    from matplotlib.figure import Figure
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    draws, layouts = [], []
+    draw, execute = Figure.draw, ConstrainedLayoutEngine.execute
+    monkeypatch.setattr(Figure, "draw", lambda self, r: draws.append(1) or draw(self, r))
+    monkeypatch.setattr(
+        ConstrainedLayoutEngine, "execute", lambda self, f: layouts.append(1) or execute(self, f)
+    )
+    fig = _figure()
+    figure_png(fig)
+    assert (len(draws), len(layouts)) == (1, 1)
+    figure_svg(fig)
+    assert (len(draws), len(layouts)) == (2, 1)
+    fig = _figure()
+    figure_bytes(fig)
+    assert (len(draws), len(layouts)) == (4, 2)
+    assert isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)  # restored

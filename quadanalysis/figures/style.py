@@ -93,6 +93,9 @@ RC_PARAMS: dict[str, Any] = {
     "path.simplify": True,
     "agg.path.chunksize": 0,
     "text.usetex": False,
+    # a figure's layout is run once, before its drawings (figure_png), then no engine is set
+    "figure.autolayout": False,
+    "figure.constrained_layout.use": False,
     "mathtext.fontset": "dejavusans",
 }
 
@@ -159,6 +162,28 @@ def new_figure(width: float = FIGURE_WIDTH, height: float = 4.6) -> Figure:
     return fig
 
 
+def _lay_out(fig: Figure) -> None:
+    """Run ``fig``'s layout engine once, as ``savefig`` at :data:`PNG_DPI` would, and switch
+    the engine off so that the drawings that follow keep that layout.
+
+    ``savefig`` with a layout engine draws the whole figure twice: once with drawing disabled,
+    only to run the layout (the artists' Python side runs all the same: ticks, text
+    extents), then for real; running the layout here leaves one draw, the pixels unchanged.
+    """
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    dpi = fig.dpi
+    try:
+        fig.dpi = PNG_DPI  # the text extents the layout measures are those of the PNG
+        engine.execute(fig)
+    finally:
+        fig.dpi = dpi
+    # no engine at all (RC_PARAMS: no automatic layout): "none" would leave a placeholder
+    # engine, for which savefig still makes its disabled draw
+    fig.set_layout_engine(None)
+
+
 def _png(fig: Figure) -> bytes:
     """PNG bytes of ``fig`` at :data:`PNG_DPI` (running its layout): 8-bit RGB, no alpha.
 
@@ -171,6 +196,7 @@ def _png(fig: Figure) -> bytes:
     """
     from PIL import Image
 
+    _lay_out(fig)
     fig.savefig(io.BytesIO(), format="rgba", dpi=PNG_DPI)
     rgba = np.asarray(fig.canvas.buffer_rgba())
     image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
@@ -190,8 +216,6 @@ def figure_png(fig: Figure) -> bytes:
     pickling in another, is the one :func:`figure_bytes` gives."""
     with style_context():
         png = _png(fig)
-        if fig.get_layout_engine() is not None:
-            fig.set_layout_engine("none")
     return png
 
 
@@ -216,13 +240,11 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
         ``{"svg": bytes, "png": bytes}``.
     """
     with style_context():
-        png = _png(fig)
-        # The PNG draw ran the layout engine; keep its result for the SVG instead of running
-        # the (costly) constrained layout a second time, then restore the engine.
+        # The PNG ran the layout engine and switched it off; the SVG keeps that layout instead
+        # of running the (costly) constrained layout a second time, then the engine is back.
         engine = fig.get_layout_engine()
-        if engine is not None:
-            fig.set_layout_engine("none")
         try:
+            png = _png(fig)
             svg = io.BytesIO()
             fig.savefig(svg, format="svg", metadata=dict(SVG_METADATA))
         finally:
