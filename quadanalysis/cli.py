@@ -683,6 +683,11 @@ def _check_budget(command: str, settings: Any, **options: Any) -> None:
 def _command_report(args: argparse.Namespace) -> int:
     config = _load(args.config)
     _check_budget("report", config)
+    from quadanalysis.interrupts import REPORT_WORKER_MODULES, start_forkserver, stop_forkserver
+
+    # the report's workers are forked from this server: it imports what they run while this
+    # process imports the report
+    start_forkserver(REPORT_WORKER_MODULES)
     from quadanalysis.report import ReportError, build_report
 
     formats = ("html", "pdf") if args.format == "both" else (args.format,)
@@ -693,6 +698,8 @@ def _command_report(args: argparse.Namespace) -> int:
         # what to install.
         print(f"quadanalysis: error: {_one_line(error)}", file=sys.stderr)
         return 1
+    finally:
+        stop_forkserver()
     failed = list(outcome["failed_sections"]) + list(outcome["failed_figures"])
     if failed:
         print(

@@ -11,6 +11,14 @@ number (130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP) after one line on stder
 Worker processes (:func:`worker_initializer`) ignore SIGINT — a Ctrl-C reaches the whole
 process group, and the main process ends them itself — and, on Linux, are killed by the kernel
 if the main process dies without a chance to clean up (SIGKILL), so none outlives it.
+
+Workers started with the ``forkserver`` method (:func:`start_forkserver`) are forked from a
+server process that imported the modules they need once, instead of each importing them
+(about 2.5 s of CPU a worker). The server is started with the handled signals blocked and
+ignores SIGINT, so its children start as spawned ones do; it exits when the main process does
+(it waits on a pipe only the main process holds), and its children then die with it
+(:func:`worker_initializer`'s parent-death signal). The workers take the main process's
+environment as it is when they start, not as it was when the server started.
 """
 
 from __future__ import annotations
@@ -29,8 +37,11 @@ from typing import Any
 __all__ = [
     "HANDLED_SIGNALS",
     "Interrupted",
+    "REPORT_WORKER_MODULES",
     "critical_section",
     "handle_signals",
+    "start_forkserver",
+    "stop_forkserver",
     "start_process_pool",
     "stop_workers",
     "worker_initializer",
@@ -234,14 +245,78 @@ def worker_initializer() -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, HANDLED_SIGNALS)
 
 
-def start_process_pool(max_workers: int, method: str = "spawn") -> Any:
+#: The modules the report's workers run (:func:`quadanalysis.report.collect`): what the server
+#: they are forked from imports.
+REPORT_WORKER_MODULES: tuple[str, ...] = (
+    "quadanalysis.report",
+    "quadanalysis.sensitivity",
+    "numba",
+)
+
+
+def _forked_worker_initializer(environment: dict[str, str]) -> None:
+    """:func:`worker_initializer` for a worker forked from the server: the main process's
+    environment of now (the server has the one of its own start), and ``spawn`` as the
+    default start method, as in a spawned worker. (With a method named "fork…", numba's
+    parallel backend takes a multiprocessing lock, which the resource tracker reports as
+    leaked, on the command's stderr, when stop_workers ends the worker.)"""
+    import multiprocessing
+
+    if dict(os.environ) != environment:
+        os.environ.clear()
+        os.environ.update(environment)
+    multiprocessing.set_start_method("spawn", force=True)
+    worker_initializer()
+
+
+def start_forkserver(preload: tuple[str, ...] = ()) -> bool:
+    """Start the ``forkserver`` server now (if it is not running), importing ``preload``.
+
+    It returns at once; the server imports the modules meanwhile, and a worker started later
+    (:func:`start_process_pool` with ``method="forkserver"``) is forked from it as soon as it
+    is ready. Started with the handled signals blocked (:func:`critical_section`), which the
+    server and so its children inherit. False if the method is not available here.
+    """
+    import multiprocessing
+
+    try:
+        with critical_section():
+            context = multiprocessing.get_context("forkserver")
+            context.set_forkserver_preload(list(preload))
+            from multiprocessing import forkserver
+
+            forkserver.ensure_running()
+    except (OSError, RuntimeError, ValueError, ImportError):
+        return False
+    return True
+
+
+def stop_forkserver() -> None:
+    """Stop the ``forkserver`` server if this process started one, and reap it: when the
+    workers forked from it have exited, their CPU time is then counted with this process's
+    children (``RUSAGE_CHILDREN``). Otherwise it would exit only after this process, unseen.
+    """
+    try:
+        from multiprocessing import forkserver
+
+        server = forkserver._forkserver
+        if getattr(server, "_forkserver_pid", None) is not None:
+            server._stop()
+    except (ImportError, AttributeError, OSError, ChildProcessError):
+        pass
+
+
+def start_process_pool(
+    max_workers: int, method: str = "spawn", preload: tuple[str, ...] = ()
+) -> Any:
     """A ``ProcessPoolExecutor`` of ``max_workers`` workers (start ``method``), all started now.
 
     The workers are started with the handled signals blocked (:func:`critical_section`):
     an interrupt can then not fall between starting a worker and registering it (which
     would leave a worker the clean-up does not know, printing a traceback as it dies), and
     a Ctrl-C cannot reach a worker before :func:`worker_initializer` has made it ignore
-    SIGINT.
+    SIGINT. With ``method="forkserver"``, ``preload`` are the modules the server imports
+    (:func:`start_forkserver`; unused if it is already running).
     """
     import concurrent.futures
     import multiprocessing
@@ -249,10 +324,17 @@ def start_process_pool(max_workers: int, method: str = "spawn") -> Any:
     pool = None
     try:
         with critical_section():
+            context = multiprocessing.get_context(method)
+            initializer: Any = worker_initializer
+            initargs: tuple[Any, ...] = ()
+            if method == "forkserver":
+                start_forkserver(preload)
+                initializer, initargs = _forked_worker_initializer, (dict(os.environ),)
             pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=max_workers,
-                mp_context=multiprocessing.get_context(method),
-                initializer=worker_initializer,
+                mp_context=context,
+                initializer=initializer,
+                initargs=initargs,
             )
             launch = getattr(pool, "_launch_processes", None)
             manage = getattr(pool, "_start_executor_manager_thread", None)

@@ -35,7 +35,7 @@ from quadanalysis.figures.study_figures import (
     plan_figures,
 )
 from quadanalysis.figures.style import figure_bytes, figure_png, figure_svg
-from quadanalysis.interrupts import start_process_pool, stop_workers
+from quadanalysis.interrupts import REPORT_WORKER_MODULES, start_process_pool, stop_workers
 from quadanalysis.paper import prose_number
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
 from quadanalysis.publish import OutputDirectory
@@ -417,16 +417,26 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+#: What the report's workers run, imported once by the server they are forked from.
+WORKER_MODULES: tuple[str, ...] = REPORT_WORKER_MODULES
+
+
 def _start_pool() -> concurrent.futures.Executor | None:
     """Two worker processes: the robustness campaign runs on one while this process simulates,
     and the figures are rendered on both. None (everything in this process) if none can be
-    started."""
-    try:
-        # spawn: the signal handling (quadanalysis.interrupts) is built and tested for
-        # spawned workers; forking them would save about 3 s of CPU a report
-        return start_process_pool(2, "spawn")
-    except (OSError, RuntimeError, ImportError):
-        return None
+    started.
+
+    Forked from the ``forkserver`` server (:mod:`quadanalysis.interrupts`; ``quadanalysis
+    report`` starts it before importing this module, so that it imports
+    :data:`WORKER_MODULES` while this process does): each spawned worker imported them itself,
+    about 2.5 s of CPU each. Spawned where the method is not available.
+    """
+    for method in ("forkserver", "spawn"):
+        try:
+            return start_process_pool(2, method, WORKER_MODULES)
+        except (OSError, RuntimeError, ValueError, ImportError):
+            continue
+    return None
 
 
 def collect(
@@ -471,7 +481,20 @@ def collect(
         # the SVGs of the figures rendered here are still on the workers: they finish while
         # the HTML and the PDF are made, and are waited for when the files are written
         pool.shutdown(wait=False)
+        _FINISHING.append(pool)
     return results_data(study, entries), images
+
+
+#: Pools of :func:`collect` whose workers are finishing the SVGs (joined by build_report).
+_FINISHING: list[concurrent.futures.Executor] = []
+
+
+def _join_workers() -> None:
+    """Wait for the workers of :func:`collect`'s pools to exit (their work is done once the
+    files are written), so that none is left when the command ends and their parent has
+    reaped them (their CPU time is then counted with the command's)."""
+    while _FINISHING:
+        _FINISHING.pop().shutdown(wait=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -864,6 +887,7 @@ def build_report(
         _call(progress, "write files")
         files = report_files(results, figures, html, pdf_bytes, "html" in formats)
         published = stage.publish(files)
+    _join_workers()
     if pdf_error is not None:
         raise pdf_error
     summary = results["summary"]

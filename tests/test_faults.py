@@ -401,7 +401,9 @@ def test_sigterm_during_a_real_report(tmp_path, stand_in):
 
 
 def _workers_computing(pgid: int) -> bool:
-    """Two processes of the group besides the leader have used CPU (imports done, working)."""
+    """Two processes of the group besides the leader have used CPU (imports done, working):
+    spawned workers, or workers forked from the forkserver server (a child of the leader,
+    whose own children they are)."""
     busy = 0
     for pid in _group(pgid):
         if pid == pgid:
@@ -410,9 +412,11 @@ def _workers_computing(pgid: int) -> bool:
             with open(f"/proc/{pid}/stat") as stream:
                 fields = stream.read().rsplit(")", 1)[1].split()
             with open(f"/proc/{pid}/cmdline", "rb") as stream:
-                is_worker = b"spawn_main" in stream.read()
+                cmdline = stream.read()
         except OSError:
             continue
+        forked = b"forkserver" in cmdline and int(fields[1]) != pgid
+        is_worker = b"spawn_main" in cmdline or forked
         ticks = int(fields[11]) + int(fields[12])
         busy += is_worker and ticks > 2.0 * os.sysconf("SC_CLK_TCK")
     return busy >= 2

@@ -4,7 +4,9 @@ in the PDF as it is."""
 from __future__ import annotations
 
 import io
+import os
 import zlib
+from typing import Any
 
 import numpy as np
 import pytest
@@ -167,3 +169,60 @@ def test_each_image_is_one_draw_and_the_layout_one_run(monkeypatch):
     figure_bytes(fig)
     assert (len(draws), len(layouts)) == (4, 2)
     assert isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)  # restored
+
+
+def _worker_state() -> tuple[int, str | None, Any, bool, str]:
+    import multiprocessing
+    import signal
+
+    from quadanalysis.interrupts import HANDLED_SIGNALS
+
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    return (
+        os.getppid(),
+        os.environ.get("QUADANALYSIS_TEST_NOW"),
+        signal.getsignal(signal.SIGINT),
+        any(s in blocked for s in HANDLED_SIGNALS),
+        multiprocessing.get_start_method(),
+    )
+
+
+def test_forkserver_workers_start_as_spawned_ones_do(monkeypatch):
+    """Forked from the server, not from this process: SIGINT ignored, the handled signals
+    unblocked, this process's environment of when they start, spawn as the start method."""
+    import signal
+
+    from quadanalysis.interrupts import start_forkserver, start_process_pool, stop_forkserver
+
+    monkeypatch.delenv("QUADANALYSIS_TEST_NOW", raising=False)
+    assert start_forkserver(("quadanalysis.interrupts",))
+    monkeypatch.setenv("QUADANALYSIS_TEST_NOW", "yes")  # after the server started
+    pool = start_process_pool(2, "forkserver")
+    try:
+        states = [pool.submit(_worker_state).result(timeout=120) for _ in range(2)]
+    finally:
+        pool.shutdown(wait=True)
+        stop_forkserver()
+    for parent, value, sigint, blocked, method in states:
+        assert parent != os.getpid()  # the server's child
+        assert method == "spawn"  # as a spawned worker's (numba then takes no fork lock)
+        assert value == "yes"
+        assert sigint == signal.SIG_IGN
+        assert not blocked
+    from multiprocessing import forkserver
+
+    assert forkserver._forkserver._forkserver_pid is None  # stopped and reaped
+    stop_forkserver()  # nothing to stop: no error
+
+
+def test_report_starts_its_workers_from_the_forkserver(monkeypatch):
+    from quadanalysis import report
+    from quadanalysis.interrupts import REPORT_WORKER_MODULES
+
+    seen = []
+    monkeypatch.setattr(
+        report, "start_process_pool", lambda n, method, preload: seen.append((n, method, preload))
+    )
+    report._start_pool()
+    assert seen == [(2, "forkserver", REPORT_WORKER_MODULES)]
+    assert "quadanalysis.report" in REPORT_WORKER_MODULES
