@@ -263,11 +263,13 @@ class _FigureRendering:
         self.images: dict[str, dict[str, Any]] = {}
         self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
+        #: Figures whose PNG was rendered here, their SVG not yet sent to the workers.
+        self.svg_later: list[tuple[str, Any]] = []
 
     def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
         """Draw ``planned_figures`` (skipping those already drawn) and render them: on the
         workers, or if ``here`` their PNG in this process (while the workers are busy
-        elsewhere) and their SVG on the workers later."""
+        elsewhere) and their SVG on the workers later (:meth:`send_svgs`)."""
         for planned in planned_figures:
             if planned.key in self.entries:
                 continue
@@ -282,9 +284,8 @@ class _FigureRendering:
                 if self.executor is not None and not here:
                     self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
                 elif self.executor is not None:
-                    png = figure_png(figure)
-                    svg = self.executor.submit(_render_svg_worker, figure)
-                    self.images[planned.key] = _FigureFiles(png=png, svg=svg)
+                    self.images[planned.key] = _FigureFiles(png=figure_png(figure))
+                    self.svg_later.append((planned.key, figure))
                 else:
                     self.images[planned.key] = figure_bytes(figure)
             except Exception as error:  # shown as FAILED in the report, never a crash
@@ -298,7 +299,32 @@ class _FigureRendering:
                 except Exception as error:  # the figure stands without its data file
                     entry["notes"].append(f"Its data file could not be written: {error}")
 
+    def draw_shared(self, planned_figures: Iterable[Any]) -> None:
+        """Draw the figures not drawn yet and render them on the workers and here at once:
+        the first here (PNG), the others whole on the workers, whose queue they join ahead of
+        the SVGs still to send (:meth:`send_svgs`, called next): the HTML waits for these
+        PNGs, only the files written last for the SVGs."""
+        remaining = [p for p in planned_figures if p.key not in self.entries]
+        self.draw(remaining[1:])
+        self.send_svgs()
+        self.draw(remaining[:1], here=True)
+        self.send_svgs()
+
+    def send_svgs(self) -> None:
+        """Render the SVGs of the figures whose PNG was rendered here, on the workers."""
+        for key, figure in self.svg_later:
+            try:
+                self.images[key]["svg"] = self.executor.submit(_render_svg_worker, figure)
+            except Exception as error:  # a pool that can take no more: here, then
+                try:
+                    self.images[key]["svg"] = figure_svg(figure)
+                except Exception:
+                    self.entries[key].update(status="failed", error=error_text(error), files={})
+                    del self.images[key]
+        self.svg_later.clear()
+
     def finish(self, order: list[str]) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
+        self.send_svgs()
         for key, future in self.pending.items():
             try:
                 self.images[key] = future.result()
@@ -470,8 +496,10 @@ def collect(
         )
         _call(progress, "figures")
         planned = plan_figures(study)
-        # the rest (the robustness figures) here too: the workers still have SVGs queued
-        rendering.draw(planned, here=True)
+        # the rest (the robustness figures) on the workers and here; the SVGs of the figures
+        # rendered here so far are sent to the workers after them, and are made while this
+        # process renders the HTML and the PDF
+        rendering.draw_shared(planned)
         entries, images = rendering.finish([p.key for p in planned])
     except BaseException:
         if pool is not None:

@@ -226,3 +226,17 @@ def test_report_starts_its_workers_from_the_forkserver(monkeypatch):
     report._start_pool()
     assert seen == [(2, "forkserver", REPORT_WORKER_MODULES)]
     assert "quadanalysis.report" in REPORT_WORKER_MODULES
+
+
+def test_a_pickled_figure_renders_as_the_original():
+    """The report's workers render figures sent to them pickled (their canvas comes back as
+    the base canvas, not Agg's): the same bytes as here."""
+    import pickle
+
+    here = figure_bytes(_figure())
+    there = pickle.loads(pickle.dumps(_figure()))
+    assert figure_bytes(there) == here
+    fig = _figure()
+    png = figure_png(fig)
+    assert figure_svg(pickle.loads(pickle.dumps(fig))) == here["svg"]
+    assert png == here["png"]

@@ -196,6 +196,8 @@ def _png(fig: Figure) -> bytes:
     """
     from PIL import Image
 
+    if not isinstance(fig.canvas, FigureCanvasAgg):  # a figure unpickled in a worker
+        FigureCanvasAgg(fig)
     _lay_out(fig)
     fig.savefig(io.BytesIO(), format="rgba", dpi=PNG_DPI)
     rgba = np.asarray(fig.canvas.buffer_rgba())
