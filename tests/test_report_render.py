@@ -3,6 +3,7 @@ in the PDF as it is."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import io
 import os
 import zlib
@@ -240,3 +241,61 @@ def test_a_pickled_figure_renders_as_the_original():
     png = figure_png(fig)
     assert figure_svg(pickle.loads(pickle.dumps(fig))) == here["svg"]
     assert png == here["png"]
+
+
+class _RecordingExecutor(concurrent.futures.Executor):
+    """Runs what is submitted at once, on a pickled copy of its arguments as a worker
+    process would, and notes it in order (function name, figure title). (Not threads:
+    matplotlib's rcParams are global.)"""
+
+    def __init__(self) -> None:
+        self.log: list[tuple[str, str]] = []
+
+    def submit(self, fn, *args, **kwargs):
+        import pickle
+
+        title = args[0]._suptitle.get_text() if args and hasattr(args[0], "_suptitle") else ""
+        self.log.append((fn.__name__, title))
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        future.set_result(fn(*pickle.loads(pickle.dumps(args)), **kwargs))
+        return future
+
+
+def _planned(key: str):
+    from types import SimpleNamespace
+
+    def draw():
+        fig = _figure()
+        fig.suptitle(key)
+        return fig
+
+    return SimpleNamespace(key=key, label=key, caption="", notes=(), draw=draw, table=None,
+                           error=None)  # fmt: skip
+
+
+def test_shared_rendering_gives_the_bytes_of_one_process_and_svgs_last():
+    from quadanalysis.report import _FigureRendering
+
+    alone = _FigureRendering(None)
+    alone.draw([_planned(k) for k in ("a", "b", "c", "d", "e")])
+    expected = alone.finish(["a", "b", "c", "d", "e"])
+
+    executor = _RecordingExecutor()
+    rendering = _FigureRendering(executor)
+    rendering.draw([_planned("a"), _planned("b")], here=True)  # the workers busy elsewhere
+    assert executor.log == []  # their SVGs wait
+    rendering.draw_shared([_planned(k) for k in ("a", "b", "c", "d", "e")])
+    entries, images = rendering.finish(["a", "b", "c", "d", "e"])
+    # c here (PNG), d and e whole on the workers, queued before every SVG of a figure
+    # rendered here
+    assert executor.log == [
+        ("_render_figure_worker", "d"),
+        ("_render_figure_worker", "e"),
+        ("_render_svg_worker", "a"),
+        ("_render_svg_worker", "b"),
+        ("_render_svg_worker", "c"),
+    ]
+    assert entries == expected[0]
+    assert {k: dict(v.resolved() if hasattr(v, "resolved") else v) for k, v in images.items()} == (
+        expected[1]
+    )
