@@ -795,6 +795,30 @@ def _png_passthrough() -> Iterator[None]:
         RasterImage._get_png_data = original
 
 
+#: A figure's PNG as a data URI in the report HTML (render_html).
+_DATA_PNG = re.compile(r"data:image/png;base64,([A-Za-z0-9+/=]+)")
+
+
+def _figures_by_name(html: str) -> tuple[str, dict[str, bytes]]:
+    """``html`` with each data-URI PNG replaced by a short name, and name → PNG bytes.
+
+    The images are 95 % of the report HTML (4 MB): weasyprint's HTML parser reads them
+    character class by character class, about 0.5 s; by name it reads 180 kB, and the
+    fetcher hands it the bytes. The PDF is the same.
+    """
+    figures: dict[str, bytes] = {}
+    names: dict[str, str] = {}
+
+    def name(match: re.Match) -> str:
+        data = match.group(1)
+        if data not in names:
+            names[data] = f"data:quadanalysis-figure-{len(names)}"
+            figures[names[data]] = base64.b64decode(data)
+        return names[data]
+
+    return _DATA_PNG.sub(name, html), figures
+
+
 def render_pdf(html: str) -> bytes:
     """Render the report HTML to PDF bytes with weasyprint (no network access).
 
@@ -815,9 +839,24 @@ def render_pdf(html: str) -> bytes:
     weasyprint = _import_weasyprint()
     options: dict[str, Any] = {}
     try:
-        from weasyprint.urls import URLFetcher
+        from weasyprint.urls import URLFetcher, URLFetcherResponse
 
-        options["url_fetcher"] = URLFetcher(allowed_protocols=("data",))
+        class _Fetcher(URLFetcher):
+            """data: URIs only, and the figures :func:`_figures_by_name` took out."""
+
+            def __init__(self, figures: dict[str, bytes]) -> None:
+                super().__init__(allowed_protocols=("data",))
+                self.figures = figures
+
+            def fetch(self, url: str, headers: Any = None) -> Any:
+                if url in self.figures:
+                    return URLFetcherResponse(
+                        url, body=self.figures[url], headers={"Content-Type": "image/png"}
+                    )
+                return super().fetch(url, headers)
+
+        html, figures = _figures_by_name(html)
+        options["url_fetcher"] = _Fetcher(figures)
     except (ImportError, TypeError):  # older weasyprint: images are data URIs anyway
         pass
     document = weasyprint.HTML(string=html, base_url=None, **options)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import concurrent.futures
 import io
 import os
+import re
 import zlib
 from typing import Any
 
@@ -299,3 +300,41 @@ def test_shared_rendering_gives_the_bytes_of_one_process_and_svgs_last():
     assert {k: dict(v.resolved() if hasattr(v, "resolved") else v) for k, v in images.items()} == (
         expected[1]
     )
+
+
+def test_figures_by_name_takes_the_images_out_of_the_html():
+    import base64
+
+    from quadanalysis.report import _figures_by_name
+
+    one, two = figure_png(_figure()), b"\x89PNG other"
+
+    def uri(data: bytes) -> str:
+        return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+    html = f"<p>x</p><img src='{uri(one)}'><img src='{uri(two)}'><img src='{uri(one)}'>"
+    short, figures = _figures_by_name(html)
+    assert "base64" not in short and len(short) < 200
+    names = re.findall(r"src='([^']+)'", short)
+    assert names[0] == names[2] != names[1]  # one name an image
+    assert [figures[n] for n in names] == [one, two, one]
+    assert _figures_by_name("<p>no image</p>") == ("<p>no image</p>", {})
+
+
+def test_pdf_of_a_figure_by_name_shows_the_figure():
+    pytest.importorskip("weasyprint")
+    pdfium = pytest.importorskip("pypdfium2")
+    import base64
+
+    from quadanalysis.report import render_pdf
+
+    png = figure_png(_figure())
+    html = (
+        "<html><body><img style='width:10cm' src='data:image/png;base64,"
+        + base64.b64encode(png).decode("ascii")
+        + "'></body></html>"
+    )
+    pdf = render_pdf(html)
+    assert png_pixel_data(png) in pdf
+    page = pdfium.PdfDocument(pdf)[0].render(scale=1).to_pil().convert("L")
+    assert (np.asarray(page) < 128).mean() > 0.002  # the figure's lines and text are there
