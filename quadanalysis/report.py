@@ -17,6 +17,7 @@ import concurrent.futures
 import math
 import os
 import re
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -257,8 +258,18 @@ class _FigureRendering:
     """Figures drawn in this process and rendered (the costly part) on worker processes as
     they are drawn; the bytes do not depend on where they are made (fixed rendering)."""
 
-    def __init__(self, executor: concurrent.futures.Executor | None) -> None:
+    def __init__(
+        self,
+        executor: concurrent.futures.Executor | None,
+        workers: int = 0,
+        others_running: Callable[[], int] | None = None,
+    ) -> None:
         self.executor = executor
+        #: How many workers the executor has, and how many of its tasks that are not
+        #: figures (the robustness campaign) are not done: a figure to render "here" goes
+        #: to a worker that has nothing else to do.
+        self.workers = workers
+        self.others_running = others_running
         self.entries: dict[str, Any] = {}
         self.images: dict[str, dict[str, Any]] = {}
         self.tables: dict[str, bytes] = {}
@@ -281,7 +292,7 @@ class _FigureRendering:
                 continue
             try:
                 figure = planned.draw()
-                if self.executor is not None and not here:
+                if self.executor is not None and not (here and not self._worker_free()):
                     self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
                 elif self.executor is not None:
                     self.images[planned.key] = _FigureFiles(png=figure_png(figure))
@@ -299,6 +310,14 @@ class _FigureRendering:
                 except Exception as error:  # the figure stands without its data file
                     entry["notes"].append(f"Its data file could not be written: {error}")
 
+    def _worker_free(self) -> bool:
+        """A worker would start a figure at once: the other tasks and the figures on the
+        workers fewer than the workers."""
+        if self.others_running is None or self.workers <= 0:
+            return False
+        rendering = sum(not future.done() for future in self.pending.values())
+        return self.others_running() + rendering < self.workers
+
     def draw_shared(self, planned_figures: Iterable[Any]) -> None:
         """Draw the figures not drawn yet and render them on the workers and here at once:
         the first here (PNG), the others whole on the workers, whose queue they join ahead of
@@ -307,7 +326,11 @@ class _FigureRendering:
         remaining = [p for p in planned_figures if p.key not in self.entries]
         self.draw(remaining[1:])
         self.send_svgs()
-        self.draw(remaining[:1], here=True)
+        others, self.others_running = self.others_running, None  # the first one here, then
+        try:
+            self.draw(remaining[:1], here=True)
+        finally:
+            self.others_running = others
         self.send_svgs()
 
     def send_svgs(self) -> None:
@@ -459,7 +482,7 @@ def _start_pool() -> concurrent.futures.Executor | None:
     """
     for method in ("forkserver", "spawn"):
         try:
-            return start_process_pool(2, method, WORKER_MODULES)
+            return start_process_pool(_WORKERS, method, WORKER_MODULES)
         except (OSError, RuntimeError, ValueError, ImportError):
             continue
     return None
@@ -485,13 +508,15 @@ def collect(
     pool = None
     try:
         pool = _start_pool()
-        rendering = _FigureRendering(pool)
+        tracked = _Tracked(pool) if pool is not None else None
+        rendering = _FigureRendering(pool, _WORKERS, tracked.running if tracked else None)
         # The figures of the simulations and the stability evidence are drawn and rendered
-        # here while the robustness campaign keeps both workers busy.
+        # here while the robustness campaign keeps both workers busy (on a worker that has
+        # finished its part of it, if one has).
         study = run_study(
             config,
             progress,
-            executor=pool,
+            executor=tracked,
             before_robustness=lambda partial: rendering.draw(plan_figures(partial), here=True),
         )
         _call(progress, "figures")
@@ -511,6 +536,39 @@ def collect(
         pool.shutdown(wait=False)
         _FINISHING.append(pool)
     return results_data(study, entries), images
+
+
+#: Worker processes of the report (:func:`_start_pool`).
+_WORKERS = 2
+
+
+class _Tracked(concurrent.futures.Executor):
+    """``pool`` as :func:`~quadanalysis.study.run_study` uses it, knowing how many of the
+    tasks submitted through it are not done."""
+
+    def __init__(self, pool: concurrent.futures.Executor) -> None:
+        self.pool = pool
+        self._lock = threading.Lock()
+        self._running = 0
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+        future = self.pool.submit(fn, *args, **kwargs)
+        with self._lock:
+            self._running += 1
+        future.add_done_callback(self._done)
+        return future
+
+    def _done(self, future: concurrent.futures.Future) -> None:
+        with self._lock:
+            self._running -= 1
+
+    def running(self) -> int:
+        """Tasks submitted and not done."""
+        with self._lock:
+            return self._running
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self.pool.shutdown(wait=wait, cancel_futures=cancel_futures)
 
 
 #: Pools of :func:`collect` whose workers are finishing the SVGs (joined by build_report).

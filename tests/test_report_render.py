@@ -338,3 +338,32 @@ def test_pdf_of_a_figure_by_name_shows_the_figure():
     assert png_pixel_data(png) in pdf
     page = pdfium.PdfDocument(pdf)[0].render(scale=1).to_pil().convert("L")
     assert (np.asarray(page) < 128).mean() > 0.002  # the figure's lines and text are there
+
+
+def test_a_figure_to_render_here_goes_to_a_free_worker():
+    from quadanalysis.report import _FigureRendering, _Tracked
+
+    busy = [2]
+    executor = _RecordingExecutor()
+    rendering = _FigureRendering(executor, 2, lambda: busy[0])
+    rendering.draw([_planned("a")], here=True)  # both workers on the campaign: here
+    busy[0] = 1
+    rendering.draw([_planned("b")], here=True)  # one free: there, whole
+    rendering.draw([_planned("c")], here=True)  # (b is done at once here, so c too)
+    assert executor.log == [("_render_figure_worker", "b"), ("_render_figure_worker", "c")]
+    assert [key for key, _ in rendering.svg_later] == ["a"]
+    pending: concurrent.futures.Future = concurrent.futures.Future()
+    rendering.pending["x"] = pending  # a figure still rendering on the free worker
+    assert not rendering._worker_free()
+    pending.set_result({})
+    assert rendering._worker_free()
+
+    tracked = _Tracked(concurrent.futures.ThreadPoolExecutor(max_workers=1))
+    gate = __import__("threading").Event()
+    futures = [tracked.submit(gate.wait, 30) for _ in range(3)]
+    assert tracked.running() == 3
+    gate.set()
+    for future in futures:
+        future.result(timeout=30)
+    tracked.shutdown()
+    assert tracked.running() == 0
