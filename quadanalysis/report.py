@@ -17,7 +17,9 @@ import concurrent.futures
 import math
 import os
 import re
-from collections.abc import Callable, Iterable
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,7 @@ from quadanalysis.figures.study_figures import (
     plan_figures,
 )
 from quadanalysis.figures.style import figure_bytes, figure_png, figure_svg
-from quadanalysis.interrupts import start_process_pool, stop_workers
+from quadanalysis.interrupts import REPORT_WORKER_MODULES, start_process_pool, stop_workers
 from quadanalysis.paper import prose_number
 from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
 from quadanalysis.publish import OutputDirectory
@@ -256,17 +258,29 @@ class _FigureRendering:
     """Figures drawn in this process and rendered (the costly part) on worker processes as
     they are drawn; the bytes do not depend on where they are made (fixed rendering)."""
 
-    def __init__(self, executor: concurrent.futures.Executor | None) -> None:
+    def __init__(
+        self,
+        executor: concurrent.futures.Executor | None,
+        workers: int = 0,
+        others_running: Callable[[], int] | None = None,
+    ) -> None:
         self.executor = executor
+        #: How many workers the executor has, and how many of its tasks that are not
+        #: figures (the robustness campaign) are not done: a figure to render "here" goes
+        #: to a worker that has nothing else to do.
+        self.workers = workers
+        self.others_running = others_running
         self.entries: dict[str, Any] = {}
         self.images: dict[str, dict[str, Any]] = {}
         self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
+        #: Figures whose PNG was rendered here, their SVG not yet sent to the workers.
+        self.svg_later: list[tuple[str, Any]] = []
 
     def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
         """Draw ``planned_figures`` (skipping those already drawn) and render them: on the
         workers, or if ``here`` their PNG in this process (while the workers are busy
-        elsewhere) and their SVG on the workers later."""
+        elsewhere) and their SVG on the workers later (:meth:`send_svgs`)."""
         for planned in planned_figures:
             if planned.key in self.entries:
                 continue
@@ -278,12 +292,11 @@ class _FigureRendering:
                 continue
             try:
                 figure = planned.draw()
-                if self.executor is not None and not here:
+                if self.executor is not None and not (here and not self._worker_free()):
                     self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
                 elif self.executor is not None:
-                    png = figure_png(figure)
-                    svg = self.executor.submit(_render_svg_worker, figure)
-                    self.images[planned.key] = _FigureFiles(png=png, svg=svg)
+                    self.images[planned.key] = _FigureFiles(png=figure_png(figure))
+                    self.svg_later.append((planned.key, figure))
                 else:
                     self.images[planned.key] = figure_bytes(figure)
             except Exception as error:  # shown as FAILED in the report, never a crash
@@ -297,7 +310,44 @@ class _FigureRendering:
                 except Exception as error:  # the figure stands without its data file
                     entry["notes"].append(f"Its data file could not be written: {error}")
 
+    def _worker_free(self) -> bool:
+        """A worker would start a figure at once: the other tasks and the figures on the
+        workers fewer than the workers."""
+        if self.others_running is None or self.workers <= 0:
+            return False
+        rendering = sum(not future.done() for future in self.pending.values())
+        return self.others_running() + rendering < self.workers
+
+    def draw_shared(self, planned_figures: Iterable[Any]) -> None:
+        """Draw the figures not drawn yet and render them on the workers and here at once:
+        the first here (PNG), the others whole on the workers, whose queue they join ahead of
+        the SVGs still to send (:meth:`send_svgs`, called next): the HTML waits for these
+        PNGs, only the files written last for the SVGs."""
+        remaining = [p for p in planned_figures if p.key not in self.entries]
+        self.draw(remaining[1:])
+        self.send_svgs()
+        others, self.others_running = self.others_running, None  # the first one here, then
+        try:
+            self.draw(remaining[:1], here=True)
+        finally:
+            self.others_running = others
+        self.send_svgs()
+
+    def send_svgs(self) -> None:
+        """Render the SVGs of the figures whose PNG was rendered here, on the workers."""
+        for key, figure in self.svg_later:
+            try:
+                self.images[key]["svg"] = self.executor.submit(_render_svg_worker, figure)
+            except Exception as error:  # a pool that can take no more: here, then
+                try:
+                    self.images[key]["svg"] = figure_svg(figure)
+                except Exception:
+                    self.entries[key].update(status="failed", error=error_text(error), files={})
+                    del self.images[key]
+        self.svg_later.clear()
+
     def finish(self, order: list[str]) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
+        self.send_svgs()
         for key, future in self.pending.items():
             try:
                 self.images[key] = future.result()
@@ -416,16 +466,26 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+#: What the report's workers run, imported once by the server they are forked from.
+WORKER_MODULES: tuple[str, ...] = REPORT_WORKER_MODULES
+
+
 def _start_pool() -> concurrent.futures.Executor | None:
     """Two worker processes: the robustness campaign runs on one while this process simulates,
     and the figures are rendered on both. None (everything in this process) if none can be
-    started."""
-    try:
-        # spawn: the signal handling (quadanalysis.interrupts) is built and tested for
-        # spawned workers; forking them would save about 3 s of CPU a report
-        return start_process_pool(2, "spawn")
-    except (OSError, RuntimeError, ImportError):
-        return None
+    started.
+
+    Forked from the ``forkserver`` server (:mod:`quadanalysis.interrupts`; ``quadanalysis
+    report`` starts it before importing this module, so that it imports
+    :data:`WORKER_MODULES` while this process does): each spawned worker imported them itself,
+    about 2.5 s of CPU each. Spawned where the method is not available.
+    """
+    for method in ("forkserver", "spawn"):
+        try:
+            return start_process_pool(_WORKERS, method, WORKER_MODULES)
+        except (OSError, RuntimeError, ValueError, ImportError):
+            continue
+    return None
 
 
 def collect(
@@ -448,19 +508,23 @@ def collect(
     pool = None
     try:
         pool = _start_pool()
-        rendering = _FigureRendering(pool)
+        tracked = _Tracked(pool) if pool is not None else None
+        rendering = _FigureRendering(pool, _WORKERS, tracked.running if tracked else None)
         # The figures of the simulations and the stability evidence are drawn and rendered
-        # here while the robustness campaign keeps both workers busy.
+        # here while the robustness campaign keeps both workers busy (on a worker that has
+        # finished its part of it, if one has).
         study = run_study(
             config,
             progress,
-            executor=pool,
+            executor=tracked,
             before_robustness=lambda partial: rendering.draw(plan_figures(partial), here=True),
         )
         _call(progress, "figures")
         planned = plan_figures(study)
-        # the rest (the robustness figures) here too: the workers still have SVGs queued
-        rendering.draw(planned, here=True)
+        # the rest (the robustness figures) on the workers and here; the SVGs of the figures
+        # rendered here so far are sent to the workers after them, and are made while this
+        # process renders the HTML and the PDF
+        rendering.draw_shared(planned)
         entries, images = rendering.finish([p.key for p in planned])
     except BaseException:
         if pool is not None:
@@ -470,7 +534,53 @@ def collect(
         # the SVGs of the figures rendered here are still on the workers: they finish while
         # the HTML and the PDF are made, and are waited for when the files are written
         pool.shutdown(wait=False)
+        _FINISHING.append(pool)
     return results_data(study, entries), images
+
+
+#: Worker processes of the report (:func:`_start_pool`).
+_WORKERS = 2
+
+
+class _Tracked(concurrent.futures.Executor):
+    """``pool`` as :func:`~quadanalysis.study.run_study` uses it, knowing how many of the
+    tasks submitted through it are not done."""
+
+    def __init__(self, pool: concurrent.futures.Executor) -> None:
+        self.pool = pool
+        self._lock = threading.Lock()
+        self._running = 0
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+        future = self.pool.submit(fn, *args, **kwargs)
+        with self._lock:
+            self._running += 1
+        future.add_done_callback(self._done)
+        return future
+
+    def _done(self, future: concurrent.futures.Future) -> None:
+        with self._lock:
+            self._running -= 1
+
+    def running(self) -> int:
+        """Tasks submitted and not done."""
+        with self._lock:
+            return self._running
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self.pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+#: Pools of :func:`collect` whose workers are finishing the SVGs (joined by build_report).
+_FINISHING: list[concurrent.futures.Executor] = []
+
+
+def _join_workers() -> None:
+    """Wait for the workers of :func:`collect`'s pools to exit (their work is done once the
+    files are written), so that none is left when the command ends and their parent has
+    reaped them (their CPU time is then counted with the command's)."""
+    while _FINISHING:
+        _FINISHING.pop().shutdown(wait=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -665,6 +775,108 @@ def _import_weasyprint() -> Any:
     return weasyprint
 
 
+#: The PNG colour type of 8-bit RGB (IHDR), and the chunk layout: length, type, data, CRC.
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_RGB = 2
+
+
+def png_pixel_data(data: bytes) -> bytes | None:
+    """The zlib stream of an 8-bit RGB, non-interlaced PNG (its IDAT chunks joined): what a
+    PDF image with ``/FlateDecode`` and the PNG predictors (``/Predictor 15``, ``/Colors 3``)
+    stores. None for any other PNG (or anything else).
+
+    Parameters
+    ----------
+    data : bytes
+        A PNG file.
+
+    Returns
+    -------
+    bytes or None
+    """
+    if not data.startswith(_PNG_SIGNATURE):
+        return None
+    position, idat = len(_PNG_SIGNATURE), []
+    while position + 8 <= len(data):
+        length = int.from_bytes(data[position : position + 4], "big")
+        kind = data[position + 4 : position + 8]
+        body = data[position + 8 : position + 8 + length]
+        if len(body) != length:
+            return None
+        if kind == b"IHDR":
+            # width, height (4 bytes each), bit depth, colour type, compression, filter,
+            # interlace
+            if length != 13 or tuple(body[8:13]) != (8, _PNG_RGB, 0, 0, 0):
+                return None
+        elif kind == b"IDAT":
+            idat.append(body)
+        elif kind in (b"PLTE", b"tRNS"):
+            return None
+        elif kind == b"IEND":
+            break
+        position += 12 + length
+    return b"".join(idat) if idat else None
+
+
+@contextmanager
+def _png_passthrough() -> Iterator[None]:
+    """While the block runs, weasyprint embeds an 8-bit RGB PNG's pixel data as it is.
+
+    weasyprint (``RasterImage._get_png_data``) decodes every PNG and compresses it again at
+    zlib's default level to take its IDAT chunks, about 1.5 s for the report's 29 figures;
+    for the RGB PNGs the figures are (:func:`quadanalysis.figures.style.figure_png`) those
+    chunks are already what the PDF stores, so they are taken from the file. Any other image,
+    or a weasyprint without that method, goes the usual way.
+    """
+    try:
+        from weasyprint.images import RasterImage
+
+        original = RasterImage.__dict__["_get_png_data"]
+        encode = original.__func__
+    except (ImportError, KeyError, AttributeError):
+        yield
+        return
+
+    def pixel_data(pillow_image: Any) -> bytes:
+        source = getattr(pillow_image, "fp", None)
+        if (getattr(pillow_image, "format", None) == "PNG" and pillow_image.mode == "RGB"
+                and hasattr(source, "getvalue")):  # fmt: skip
+            data = png_pixel_data(source.getvalue())
+            if data is not None:
+                return data
+        return encode(pillow_image)
+
+    RasterImage._get_png_data = staticmethod(pixel_data)
+    try:
+        yield
+    finally:
+        RasterImage._get_png_data = original
+
+
+#: A figure's PNG as a data URI in the report HTML (render_html).
+_DATA_PNG = re.compile(r"data:image/png;base64,([A-Za-z0-9+/=]+)")
+
+
+def _figures_by_name(html: str) -> tuple[str, dict[str, bytes]]:
+    """``html`` with each data-URI PNG replaced by a short name, and name → PNG bytes.
+
+    The images are 95 % of the report HTML (4 MB): weasyprint's HTML parser reads them
+    character class by character class, about 0.5 s; by name it reads 180 kB, and the
+    fetcher hands it the bytes. The PDF is the same.
+    """
+    figures: dict[str, bytes] = {}
+    names: dict[str, str] = {}
+
+    def name(match: re.Match) -> str:
+        data = match.group(1)
+        if data not in names:
+            names[data] = f"data:quadanalysis-figure-{len(names)}"
+            figures[names[data]] = base64.b64decode(data)
+        return names[data]
+
+    return _DATA_PNG.sub(name, html), figures
+
+
 def render_pdf(html: str) -> bytes:
     """Render the report HTML to PDF bytes with weasyprint (no network access).
 
@@ -685,9 +897,24 @@ def render_pdf(html: str) -> bytes:
     weasyprint = _import_weasyprint()
     options: dict[str, Any] = {}
     try:
-        from weasyprint.urls import URLFetcher
+        from weasyprint.urls import URLFetcher, URLFetcherResponse
 
-        options["url_fetcher"] = URLFetcher(allowed_protocols=("data",))
+        class _Fetcher(URLFetcher):
+            """data: URIs only, and the figures :func:`_figures_by_name` took out."""
+
+            def __init__(self, figures: dict[str, bytes]) -> None:
+                super().__init__(allowed_protocols=("data",))
+                self.figures = figures
+
+            def fetch(self, url: str, headers: Any = None) -> Any:
+                if url in self.figures:
+                    return URLFetcherResponse(
+                        url, body=self.figures[url], headers={"Content-Type": "image/png"}
+                    )
+                return super().fetch(url, headers)
+
+        html, figures = _figures_by_name(html)
+        options["url_fetcher"] = _Fetcher(figures)
     except (ImportError, TypeError):  # older weasyprint: images are data URIs anyway
         pass
     document = weasyprint.HTML(string=html, base_url=None, **options)
@@ -696,7 +923,8 @@ def render_pdf(html: str) -> bytes:
     previous = os.environ.get("SOURCE_DATE_EPOCH")
     os.environ["SOURCE_DATE_EPOCH"] = str(source_date_epoch())
     try:
-        return document.write_pdf()
+        with _png_passthrough():
+            return document.write_pdf()
     finally:
         if previous is None:
             del os.environ["SOURCE_DATE_EPOCH"]
@@ -784,6 +1012,7 @@ def build_report(
         _call(progress, "write files")
         files = report_files(results, figures, html, pdf_bytes, "html" in formats)
         published = stage.publish(files)
+    _join_workers()
     if pdf_error is not None:
         raise pdf_error
     summary = results["summary"]

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -92,6 +93,9 @@ RC_PARAMS: dict[str, Any] = {
     "path.simplify": True,
     "agg.path.chunksize": 0,
     "text.usetex": False,
+    # a figure's layout is run once, before its drawings (figure_png), then no engine is set
+    "figure.autolayout": False,
+    "figure.constrained_layout.use": False,
     "mathtext.fontset": "dejavusans",
 }
 
@@ -158,17 +162,63 @@ def new_figure(width: float = FIGURE_WIDTH, height: float = 4.6) -> Figure:
     return fig
 
 
+def _lay_out(fig: Figure) -> None:
+    """Run ``fig``'s layout engine once, as ``savefig`` at :data:`PNG_DPI` would, and switch
+    the engine off so that the drawings that follow keep that layout.
+
+    ``savefig`` with a layout engine draws the whole figure twice: once with drawing disabled,
+    only to run the layout (the artists' Python side runs all the same: ticks, text
+    extents), then for real; running the layout here leaves one draw, the pixels unchanged.
+    """
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    dpi = fig.dpi
+    try:
+        fig.dpi = PNG_DPI  # the text extents the layout measures are those of the PNG
+        engine.execute(fig)
+    finally:
+        fig.dpi = dpi
+    # no engine at all (RC_PARAMS: no automatic layout): "none" would leave a placeholder
+    # engine, for which savefig still makes its disabled draw
+    fig.set_layout_engine(None)
+
+
+def _png(fig: Figure) -> bytes:
+    """PNG bytes of ``fig`` at :data:`PNG_DPI` (running its layout): 8-bit RGB, no alpha.
+
+    The figure is drawn on an opaque white face, so an alpha channel would only say 255
+    everywhere; without it the file is smaller and weasyprint can embed its pixel data in the
+    PDF as it is (:func:`quadanalysis.report.render_pdf`) instead of decoding it, splitting
+    off the alpha and compressing both again. A pixel that is not opaque (a transparent face)
+    is composited on white, as a viewer would show it. zlib level 1: encoding at the default
+    level was 40 % of a figure's PNG time, for files about 10 % smaller.
+    """
+    from PIL import Image
+
+    if not isinstance(fig.canvas, FigureCanvasAgg):  # a figure unpickled in a worker
+        FigureCanvasAgg(fig)
+    _lay_out(fig)
+    fig.savefig(io.BytesIO(), format="rgba", dpi=PNG_DPI)
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
+    if rgba[..., 3].min() < 255:
+        face = Image.new("RGBA", image.size, "white")
+        image = Image.alpha_composite(face, Image.fromarray(np.ascontiguousarray(rgba), "RGBA"))
+        image = image.convert("RGB")
+    png = io.BytesIO()
+    # no text chunk (PNG_METADATA: no "Software"), the resolution as matplotlib writes it
+    image.save(png, format="png", dpi=(PNG_DPI, PNG_DPI), compress_level=PNG_COMPRESSION)
+    return png.getvalue()
+
+
 def figure_png(fig: Figure) -> bytes:
     """Render ``fig`` to PNG (running its layout), and leave it ready for :func:`figure_svg`
     with that layout kept: the SVG of a figure rendered this way, in this process or after
     pickling in another, is the one :func:`figure_bytes` gives."""
     with style_context():
-        png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA),
-                    pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
-        if fig.get_layout_engine() is not None:
-            fig.set_layout_engine("none")
-    return png.getvalue()
+        png = _png(fig)
+    return png
 
 
 def figure_svg(fig: Figure) -> bytes:
@@ -192,23 +242,17 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
         ``{"svg": bytes, "png": bytes}``.
     """
     with style_context():
-        png = io.BytesIO()
-        # zlib level 1: encoding at the default level was 40 % of a figure's PNG time, for
-        # files about 10 % smaller
-        fig.savefig(png, format="png", dpi=PNG_DPI, metadata=dict(PNG_METADATA),
-                    pil_kwargs={"compress_level": PNG_COMPRESSION})  # fmt: skip
-        # The PNG draw ran the layout engine; keep its result for the SVG instead of running
-        # the (costly) constrained layout a second time, then restore the engine.
+        # The PNG ran the layout engine and switched it off; the SVG keeps that layout instead
+        # of running the (costly) constrained layout a second time, then the engine is back.
         engine = fig.get_layout_engine()
-        if engine is not None:
-            fig.set_layout_engine("none")
         try:
+            png = _png(fig)
             svg = io.BytesIO()
             fig.savefig(svg, format="svg", metadata=dict(SVG_METADATA))
         finally:
             if engine is not None:
                 fig.set_layout_engine(engine)
-    return {"svg": svg.getvalue(), "png": png.getvalue()}
+    return {"svg": svg.getvalue(), "png": png}
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:

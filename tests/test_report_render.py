@@ -1,0 +1,369 @@
+"""The fast paths of the report's rendering: RGB figure PNGs, and their pixel data embedded
+in the PDF as it is."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import io
+import os
+import re
+import zlib
+from typing import Any
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from quadanalysis.figures.style import (
+    PNG_DPI,
+    figure_bytes,
+    figure_png,
+    figure_svg,
+    new_figure,
+    style_context,
+)
+from quadanalysis.report import _png_passthrough, png_pixel_data
+
+
+def _figure(face: str = "white"):
+    with style_context():
+        fig = new_figure(4.0, 2.5)
+        fig.set_facecolor(face)
+        ax = fig.add_subplot()
+        t = np.linspace(0.0, 2.0, 400)
+        ax.plot(t, np.sin(8 * t), label="sin")
+        ax.fill_between(t, -0.5, 0.5, alpha=0.3)
+        ax.set_xlabel("time t (s)")
+        ax.set_title("a title")
+    return fig
+
+
+def _matplotlib_png(fig) -> bytes:
+    """The PNG matplotlib itself writes (RGBA)."""
+    with style_context():
+        out = io.BytesIO()
+        fig.savefig(out, format="png", dpi=PNG_DPI)
+    return out.getvalue()
+
+
+def _interlaced(data: bytes) -> bytes:
+    """``data`` marked Adam7-interlaced (Pillow never writes one): the IHDR's last byte."""
+    at = 8 + 8 + 12  # signature, IHDR length and type, width height depth type compr. filter
+    return data[:at] + b"\x01" + data[at + 1 :]
+
+
+def _png(array: np.ndarray, mode: str, **options) -> bytes:
+    out = io.BytesIO()
+    Image.fromarray(array, mode).save(out, format="png", **options)
+    return out.getvalue()
+
+
+def test_figure_png_is_rgb_with_matplotlibs_pixels():
+    png = figure_png(_figure())
+    image = Image.open(io.BytesIO(png))
+    assert image.mode == "RGB" and image.format == "PNG"
+    assert round(image.info["dpi"][0]) == PNG_DPI
+    assert b"tEXt" not in png and b"iTXt" not in png  # no Software entry, no date
+    reference = Image.open(io.BytesIO(_matplotlib_png(_figure()))).convert("RGBA")
+    assert np.asarray(reference)[..., 3].min() == 255  # an opaque figure
+    assert np.array_equal(np.asarray(image), np.asarray(reference)[..., :3])
+
+
+def test_figure_png_composites_a_transparent_face_on_white(monkeypatch):
+    from quadanalysis.figures import style
+
+    monkeypatch.setitem(style.RC_PARAMS, "savefig.facecolor", "none")  # a see-through face
+    png = figure_png(_figure(face="none"))
+    image = np.asarray(Image.open(io.BytesIO(png)))
+    assert image.shape[2] == 3
+    # the corner (no axes there) is the white a viewer shows under a transparent face
+    assert (image[0, 0] == 255).all()
+    reference = np.asarray(Image.open(io.BytesIO(_matplotlib_png(_figure(face="none")))))
+    assert reference[0, 0, 3] == 0
+
+
+def test_figure_bytes_deterministic_and_same_as_png_then_svg():
+    first, second = figure_bytes(_figure()), figure_bytes(_figure())
+    assert first == second
+    fig = _figure()
+    assert figure_png(fig) == first["png"]
+    assert figure_svg(fig) == first["svg"]
+
+
+def test_png_pixel_data_is_the_idat_stream_of_an_rgb_png():
+    rng = np.random.default_rng(3)
+    pixels = rng.integers(0, 256, size=(37, 53, 3), dtype=np.uint8)
+    data = png_pixel_data(_png(pixels, "RGB", compress_level=1))
+    assert data is not None
+    raw = zlib.decompress(data)
+    # one filter byte and 3 bytes a pixel per row: what /Predictor 15 /Colors 3 reads
+    assert len(raw) == 37 * (1 + 53 * 3)
+    # a large image is written in several IDAT chunks: all of them, in order
+    big = rng.integers(0, 256, size=(400, 500, 3), dtype=np.uint8)
+    big_png = _png(big, "RGB", compress_level=0)
+    assert big_png.count(b"IDAT") > 1
+    assert len(zlib.decompress(png_pixel_data(big_png))) == 400 * (1 + 500 * 3)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        _png(np.zeros((4, 5, 4), dtype=np.uint8), "RGBA"),
+        _png(np.zeros((4, 5), dtype=np.uint8), "L"),
+        _interlaced(_png(np.zeros((40, 50, 3), dtype=np.uint8), "RGB")),
+        _png(np.zeros((4, 5, 3), dtype=np.uint8), "RGB", transparency=(0, 0, 0)),
+        b"GIF89a not a png",
+        b"",
+    ],
+    ids=["rgba", "grey", "interlaced", "transparency", "not-png", "empty"],
+)
+def test_png_pixel_data_refuses_what_the_pdf_cannot_take_as_it_is(data):
+    assert png_pixel_data(data) is None
+
+
+def test_truncated_png_is_refused():
+    data = _png(np.zeros((4, 5, 3), dtype=np.uint8), "RGB")
+    assert png_pixel_data(data[:-20]) is None
+
+
+def test_passthrough_embeds_the_figure_pixels_and_is_restored():
+    weasyprint = pytest.importorskip("weasyprint")
+    from weasyprint.images import RasterImage
+
+    original = RasterImage.__dict__["_get_png_data"]
+    png = figure_png(_figure())
+    idat = png_pixel_data(png)
+    with _png_passthrough():
+        assert RasterImage._get_png_data(Image.open(io.BytesIO(png))) == idat
+        # an RGBA image goes weasyprint's own way
+        rgba = Image.open(io.BytesIO(_matplotlib_png(_figure())))
+        assert RasterImage._get_png_data(rgba) == original.__func__(rgba)
+        import base64
+
+        html = (
+            "<html><body><img style='width:10cm' src='data:image/png;base64,"
+            + base64.b64encode(png).decode("ascii")
+            + "'></body></html>"
+        )
+        pdf = weasyprint.HTML(string=html).write_pdf()
+    assert idat in pdf  # stored as it is, not compressed again
+    assert RasterImage.__dict__["_get_png_data"] is original
+
+
+def test_each_image_is_one_draw_and_the_layout_one_run(monkeypatch):
+    """savefig with a layout engine draws a figure twice (once only to lay it out); the
+    layout runs once before the PNG, and the PNG and the SVG are one draw each."""
+    from matplotlib.figure import Figure
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    draws, layouts = [], []
+    draw, execute = Figure.draw, ConstrainedLayoutEngine.execute
+    monkeypatch.setattr(Figure, "draw", lambda self, r: draws.append(1) or draw(self, r))
+    monkeypatch.setattr(
+        ConstrainedLayoutEngine, "execute", lambda self, f: layouts.append(1) or execute(self, f)
+    )
+    fig = _figure()
+    figure_png(fig)
+    assert (len(draws), len(layouts)) == (1, 1)
+    figure_svg(fig)
+    assert (len(draws), len(layouts)) == (2, 1)
+    fig = _figure()
+    figure_bytes(fig)
+    assert (len(draws), len(layouts)) == (4, 2)
+    assert isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)  # restored
+
+
+def _worker_state() -> tuple[int, str | None, Any, bool, str]:
+    import multiprocessing
+    import signal
+
+    from quadanalysis.interrupts import HANDLED_SIGNALS
+
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    return (
+        os.getppid(),
+        os.environ.get("QUADANALYSIS_TEST_NOW"),
+        signal.getsignal(signal.SIGINT),
+        any(s in blocked for s in HANDLED_SIGNALS),
+        multiprocessing.get_start_method(),
+    )
+
+
+def test_forkserver_workers_start_as_spawned_ones_do(monkeypatch):
+    """Forked from the server, not from this process: SIGINT ignored, the handled signals
+    unblocked, this process's environment of when they start, spawn as the start method."""
+    import signal
+
+    from quadanalysis.interrupts import start_forkserver, start_process_pool, stop_forkserver
+
+    monkeypatch.delenv("QUADANALYSIS_TEST_NOW", raising=False)
+    assert start_forkserver(("quadanalysis.interrupts",))
+    monkeypatch.setenv("QUADANALYSIS_TEST_NOW", "yes")  # after the server started
+    pool = start_process_pool(2, "forkserver")
+    try:
+        states = [pool.submit(_worker_state).result(timeout=120) for _ in range(2)]
+    finally:
+        pool.shutdown(wait=True)
+        stop_forkserver()
+    for parent, value, sigint, blocked, method in states:
+        assert parent != os.getpid()  # the server's child
+        assert method == "spawn"  # as a spawned worker's (numba then takes no fork lock)
+        assert value == "yes"
+        assert sigint == signal.SIG_IGN
+        assert not blocked
+    from multiprocessing import forkserver
+
+    assert forkserver._forkserver._forkserver_pid is None  # stopped and reaped
+    stop_forkserver()  # nothing to stop: no error
+
+
+def test_report_starts_its_workers_from_the_forkserver(monkeypatch):
+    from quadanalysis import report
+    from quadanalysis.interrupts import REPORT_WORKER_MODULES
+
+    seen = []
+    monkeypatch.setattr(
+        report, "start_process_pool", lambda n, method, preload: seen.append((n, method, preload))
+    )
+    report._start_pool()
+    assert seen == [(2, "forkserver", REPORT_WORKER_MODULES)]
+    assert "quadanalysis.report" in REPORT_WORKER_MODULES
+
+
+def test_a_pickled_figure_renders_as_the_original():
+    """The report's workers render figures sent to them pickled (their canvas comes back as
+    the base canvas, not Agg's): the same bytes as here."""
+    import pickle
+
+    here = figure_bytes(_figure())
+    there = pickle.loads(pickle.dumps(_figure()))
+    assert figure_bytes(there) == here
+    fig = _figure()
+    png = figure_png(fig)
+    assert figure_svg(pickle.loads(pickle.dumps(fig))) == here["svg"]
+    assert png == here["png"]
+
+
+class _RecordingExecutor(concurrent.futures.Executor):
+    """Runs what is submitted at once, on a pickled copy of its arguments as a worker
+    process would, and notes it in order (function name, figure title). (Not threads:
+    matplotlib's rcParams are global.)"""
+
+    def __init__(self) -> None:
+        self.log: list[tuple[str, str]] = []
+
+    def submit(self, fn, *args, **kwargs):
+        import pickle
+
+        title = args[0]._suptitle.get_text() if args and hasattr(args[0], "_suptitle") else ""
+        self.log.append((fn.__name__, title))
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        future.set_result(fn(*pickle.loads(pickle.dumps(args)), **kwargs))
+        return future
+
+
+def _planned(key: str):
+    from types import SimpleNamespace
+
+    def draw():
+        fig = _figure()
+        fig.suptitle(key)
+        return fig
+
+    return SimpleNamespace(key=key, label=key, caption="", notes=(), draw=draw, table=None,
+                           error=None)  # fmt: skip
+
+
+def test_shared_rendering_gives_the_bytes_of_one_process_and_svgs_last():
+    from quadanalysis.report import _FigureRendering
+
+    alone = _FigureRendering(None)
+    alone.draw([_planned(k) for k in ("a", "b", "c", "d", "e")])
+    expected = alone.finish(["a", "b", "c", "d", "e"])
+
+    executor = _RecordingExecutor()
+    rendering = _FigureRendering(executor)
+    rendering.draw([_planned("a"), _planned("b")], here=True)  # the workers busy elsewhere
+    assert executor.log == []  # their SVGs wait
+    rendering.draw_shared([_planned(k) for k in ("a", "b", "c", "d", "e")])
+    entries, images = rendering.finish(["a", "b", "c", "d", "e"])
+    # c here (PNG), d and e whole on the workers, queued before every SVG of a figure
+    # rendered here
+    assert executor.log == [
+        ("_render_figure_worker", "d"),
+        ("_render_figure_worker", "e"),
+        ("_render_svg_worker", "a"),
+        ("_render_svg_worker", "b"),
+        ("_render_svg_worker", "c"),
+    ]
+    assert entries == expected[0]
+    assert {k: dict(v.resolved() if hasattr(v, "resolved") else v) for k, v in images.items()} == (
+        expected[1]
+    )
+
+
+def test_figures_by_name_takes_the_images_out_of_the_html():
+    import base64
+
+    from quadanalysis.report import _figures_by_name
+
+    one, two = figure_png(_figure()), b"\x89PNG other"
+
+    def uri(data: bytes) -> str:
+        return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
+
+    html = f"<p>x</p><img src='{uri(one)}'><img src='{uri(two)}'><img src='{uri(one)}'>"
+    short, figures = _figures_by_name(html)
+    assert "base64" not in short and len(short) < 200
+    names = re.findall(r"src='([^']+)'", short)
+    assert names[0] == names[2] != names[1]  # one name an image
+    assert [figures[n] for n in names] == [one, two, one]
+    assert _figures_by_name("<p>no image</p>") == ("<p>no image</p>", {})
+
+
+def test_pdf_of_a_figure_by_name_shows_the_figure():
+    pytest.importorskip("weasyprint")
+    pdfium = pytest.importorskip("pypdfium2")
+    import base64
+
+    from quadanalysis.report import render_pdf
+
+    png = figure_png(_figure())
+    html = (
+        "<html><body><img style='width:10cm' src='data:image/png;base64,"
+        + base64.b64encode(png).decode("ascii")
+        + "'></body></html>"
+    )
+    pdf = render_pdf(html)
+    assert png_pixel_data(png) in pdf
+    page = pdfium.PdfDocument(pdf)[0].render(scale=1).to_pil().convert("L")
+    assert (np.asarray(page) < 128).mean() > 0.002  # the figure's lines and text are there
+
+
+def test_a_figure_to_render_here_goes_to_a_free_worker():
+    from quadanalysis.report import _FigureRendering, _Tracked
+
+    busy = [2]
+    executor = _RecordingExecutor()
+    rendering = _FigureRendering(executor, 2, lambda: busy[0])
+    rendering.draw([_planned("a")], here=True)  # both workers on the campaign: here
+    busy[0] = 1
+    rendering.draw([_planned("b")], here=True)  # one free: there, whole
+    rendering.draw([_planned("c")], here=True)  # (b is done at once here, so c too)
+    assert executor.log == [("_render_figure_worker", "b"), ("_render_figure_worker", "c")]
+    assert [key for key, _ in rendering.svg_later] == ["a"]
+    pending: concurrent.futures.Future = concurrent.futures.Future()
+    rendering.pending["x"] = pending  # a figure still rendering on the free worker
+    assert not rendering._worker_free()
+    pending.set_result({})
+    assert rendering._worker_free()
+
+    tracked = _Tracked(concurrent.futures.ThreadPoolExecutor(max_workers=1))
+    gate = __import__("threading").Event()
+    futures = [tracked.submit(gate.wait, 30) for _ in range(3)]
+    assert tracked.running() == 3
+    gate.set()
+    for future in futures:
+        future.result(timeout=30)
+    tracked.shutdown()
+    assert tracked.running() == 0
