@@ -19,7 +19,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.common import Row, Section, Stats
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:  # run as a script: bench/ is a package of the repository
+    sys.path.insert(0, str(ROOT))
+
+from bench.common import Row, Section, Stats  # noqa: E402
 
 SECTION = "6 report"
 REPORT_TARGET_S = 10.0
