@@ -654,6 +654,9 @@ def simulate(
         and compiled.enabled(jit)
     ):
         recorded = compiled.run_hover_held(references=ref_ctrl, **options)
+    elif spec is None and compiled.enabled(jit):
+        # The robustness plant and wrappers (quadanalysis.compiled.uncertain); None otherwise.
+        recorded = compiled.run_uncertain(references=ref_ctrl, **options)
     engine_name = "compiled" if recorded is not None else "python"
     if (
         recorded is None

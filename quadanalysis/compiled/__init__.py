@@ -38,6 +38,7 @@ __all__ = [
     "law_spec",
     "run_hover",
     "run_hover_held",
+    "run_uncertain",
     "warm_up",
     "compile_seconds",
 ]
@@ -48,6 +49,7 @@ _ON, _OFF = ("", "1", "true", "yes", "on"), ("0", "false", "no", "off")
 # some 10 s the first time).
 _PARALLEL_RUNS = 4096
 _module: Any = None
+_uncertain_module: Any = None
 _compile_seconds: float | None = None
 
 
@@ -540,3 +542,36 @@ def run_hover_held(
     if metric_on:
         out["metric_rows"] = met
     return out
+
+
+# ---------------------------------------------------------------- robustness plants
+# The campaigns' runs (quadanalysis.compiled.uncertain): kept apart from the hover kernels
+# above so that the two evolve (and merge) independently.
+
+
+def _uncertain_kernels() -> Any:
+    global _uncertain_module, _compile_seconds
+    if _uncertain_module is None:
+        start = time.perf_counter()
+        from quadanalysis.compiled import uncertain
+
+        uncertain.warm_up()
+        _compile_seconds = (_compile_seconds or 0.0) + time.perf_counter() - start
+        _uncertain_module = uncertain
+    return _uncertain_module
+
+
+def run_uncertain(**options: Any) -> dict[str, Any] | None:
+    """The engine's result dict for a run on the robustness campaigns' uncertain hover plant.
+
+    Takes :func:`run_hover`'s keyword arguments (but ``spec``). Covers
+    :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (exactly that class) with the
+    laws of :func:`law_spec`, wrapped in measurement noise and/or an output delay, or several
+    of those stacked in one batch (:mod:`quadanalysis.compiled.uncertain`); None for anything
+    else (then the pure-Python engine runs).
+    """
+    from quadanalysis.robustness.plants import UncertainHoverPlant
+
+    if type(options["plant"]) is not UncertainHoverPlant:
+        return None
+    return _uncertain_kernels().run_uncertain(**options)
