@@ -144,6 +144,9 @@ class Runner:
         plant_step: float | None = None,
         progress: Callable[[float], None] | None = None,
         jit: bool | None = None,
+        record_runs: Any = None,
+        metrics: bool = False,
+        settling_band: float = 0.02,
         **extra: Any,
     ) -> SimulationResult:
         """Simulate ``controller`` on ``scenario`` (the one run path).
@@ -171,6 +174,10 @@ class Runner:
         jit : bool, optional
             Compiled kernels on or off (default: ``QUADANALYSIS_JIT``, on when numba is
             installed); a one-off run is faster without (importing numba costs more).
+        record_runs, metrics, settling_band
+            As :func:`quadanalysis.simulate.simulate`: ``record_runs=()`` with ``metrics=True``
+            keeps no trace, only the metrics folded in as the runs go (memory linear in the
+            batch size, independent of the duration).
 
         Returns
         -------
@@ -203,6 +210,9 @@ class Runner:
             scenario=spec.name,
             progress=progress,
             jit=jit,
+            record_runs=record_runs,
+            metrics=metrics,
+            settling_band=settling_band,
         )
 
     def open_loop(

@@ -302,7 +302,10 @@ def _simulate(
     settings: RobustnessSettings,
     batch_size: int | None,
     progress: Callable[[float], None] | None = None,
+    metrics_only: bool = False,
 ) -> SimulationResult:
+    # metrics_only: no trace kept, the step metrics folded in as the runs go (on the same
+    # record grid and with the campaign's band), so memory does not grow with the duration.
     return as_runner(config).run(
         law,
         robustness_scenario(settings),
@@ -312,6 +315,9 @@ def _simulate(
         record_step=settings.record_step,
         saturate=_saturates(settings),
         progress=progress,
+        record_runs=() if metrics_only else None,
+        metrics=metrics_only,
+        settling_band=settings.settle_band,
     )
 
 
@@ -420,6 +426,16 @@ def split_result(
         "measurement_faults": rows(result.measurement_faults),
         "extra": dict(result.extra),
     }
+    if result.metrics is not None:
+        changes["metrics"] = {k: rows(v) for k, v in result.metrics.items()}
+    if result.recorded_runs is not None:
+        # The recorded runs that fall in ``index``, renumbered from the part's first run.
+        runs = np.arange(np.asarray(result.diverged).size)[index]
+        kept = np.isin(result.recorded_runs, runs)
+        changes["recorded_runs"] = np.searchsorted(runs, result.recorded_runs[kept])
+        for key in ("state", "u", "u1_commanded"):
+            changes[key] = getattr(result, key)[kept]
+        changes["signals"] = {k: v[kept] for k, v in result.signals.items()}
     if controller is not None:
         changes["controller"] = controller.name
         changes["controller_settings"] = controller.settings()
@@ -433,6 +449,7 @@ def simulate_jobs(
     stack_limit: int = STACK_LIMIT,
     progress: Callable[[str], None] | None = None,
     timings: dict[str, float] | None = None,
+    metrics_only: bool = False,
 ) -> list[SimulationResult]:
     """Every job's result, as :func:`simulate_draws` would give it, from as few batches as can be.
 
@@ -451,6 +468,10 @@ def simulate_jobs(
         Called with "campaign <controller>: <labels>" before each batch.
     timings : dict, optional
         Filled with the wall time of each batch, s, keyed by its controllers.
+    metrics_only : bool
+        Keep no traces: each result carries the step metrics folded in as the runs went
+        (``result.metrics``, read by :func:`run_metrics`) and the engine's thrust figures, so
+        a batch's memory is linear in its runs and independent of the duration.
 
     Returns
     -------
@@ -516,7 +537,7 @@ def simulate_jobs(
                 def bar(fraction: float, label: str = label) -> None:
                     progress(f"campaign {label}: {progress_bar(fraction)}")
 
-            result = _simulate(config, law, plant, first.settings, len(draws), bar)
+            result = _simulate(config, law, plant, first.settings, len(draws), bar, metrics_only)
             offset = 0
             for (part_law, _), indices in zip(parts, batch, strict=True):
                 for i in indices:
@@ -555,22 +576,32 @@ def run_metrics(result: SimulationResult, settings: RobustnessSettings) -> dict[
     ``diverged``, ``settled``, ``within_overshoot`` and ``success`` (bool). Step metrics are on
     the altitude h = −z from h(0) to the final reference, with the band ``settle_band``; the
     thrust figures are the engine's accumulations.
+
+    A result that carries online metrics (``simulate(metrics=True)``, for example from
+    ``simulate_jobs(metrics_only=True)``) is read from those: the same definitions on the same
+    record grid (on z rather than h, which changes nothing but the sign of the steady-state
+    error), equal to the traced ones to rounding (~1e-15 relative).
     """
-    altitude = np.atleast_2d(result.altitude)
-    altitude_ref = result.altitude_ref
-    metrics = response_metrics(
-        result.t,
-        altitude,
-        altitude_ref,
-        np.atleast_2d(result.u1),
-        hover_thrust=result.params.hover_thrust,
-        limits=result.thrust_limits,
-        kind="step",
-        initial=altitude[:, 0],
-        final=np.full(altitude.shape[0], altitude_ref[-1]),
-        band=settings.settle_band,
-        max_lag=0.0,
-    )
+    if result.metrics is not None:
+        metrics = {key: np.atleast_1d(value) for key, value in result.metrics.items()}
+        # online metrics are on z = −h: only the steady-state error changes sign
+        metrics["steady_state_error"] = -metrics["steady_state_error"]
+    else:
+        altitude = np.atleast_2d(result.altitude)
+        altitude_ref = result.altitude_ref
+        metrics = response_metrics(
+            result.t,
+            altitude,
+            altitude_ref,
+            np.atleast_2d(result.u1),
+            hover_thrust=result.params.hover_thrust,
+            limits=result.thrust_limits,
+            kind="step",
+            initial=altitude[:, 0],
+            final=np.full(altitude.shape[0], altitude_ref[-1]),
+            band=settings.settle_band,
+            max_lag=0.0,
+        )
     diverged = np.atleast_1d(np.asarray(result.diverged, dtype=bool))
     out: dict[str, np.ndarray] = {}
     for key in ("settling_time", "overshoot_pct", "rmse", "steady_state_error", "max_abs_error"):
@@ -679,8 +710,9 @@ def monte_carlo(
     """
     draws, jobs = monte_carlo_jobs(settings, samples, controllers)
     results = simulate_jobs(
-        config, jobs, stack_limit=stack_limit, progress=progress, timings=timings
-    )
+        config, jobs, stack_limit=stack_limit, progress=progress, timings=timings,
+        metrics_only=True,
+    )  # fmt: skip
     return monte_carlo_summary(draws, jobs, results, settings)
 
 

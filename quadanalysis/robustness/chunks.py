@@ -266,7 +266,8 @@ def run_chunk(
     draws = draw_uncertainties(robustness, stop - start, start=start)
     label = f"draws {start}-{stop - 1}"
     jobs = [BatchJob(name, draws, robustness, label=label) for name in controllers]
-    results = simulate_jobs(Runner(settings), jobs)
+    # No traces: only the metrics leave a chunk, so its memory need not grow with the duration.
+    results = simulate_jobs(Runner(settings), jobs, metrics_only=True)
     columns: dict[str, np.ndarray] = {
         f"draws.{key}": np.asarray(getattr(draws, key), dtype=np.float64) for key in DRAW_COLUMNS
     }
