@@ -11,7 +11,12 @@
   :class:`~quadanalysis.simulate.OpenLoop` — exactly these classes, not subclasses, which may
   change the law — compiled whole; any other law on the hover plant (the MPC's) sampled at
   least every :data:`HELD_MIN_RATIO` plant steps runs in Python at its samples while the
-  kernel steps the plant in between (:func:`run_hover_held`).
+  kernel steps the plant in between (:func:`run_hover_held`);
+* or the robustness campaigns' run (:func:`run_uncertain`, :mod:`quadanalysis.compiled.
+  uncertain`): :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (every parameter
+  per run, with or without the motor lag) with those laws under measurement noise (drawn by
+  numpy, block by block, from the wrapper's streams) and output delay, several stacked in one
+  batch.
 
 Anything else runs on the pure-Python engine, with the same results (tests hold the two
 paths equal to 1e-12). numba is imported only when a compiled run is first asked for, so
