@@ -19,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadanalysis import compiled
+from quadanalysis.controllers.lqr import LQR
 from quadanalysis.controllers.pid import PID
 from quadanalysis.controllers.smc import SMC
 from quadanalysis.params import QuadParams
@@ -53,6 +54,8 @@ LAWS = {
     "smc-sgn": lambda: SMC(P),
     "smc-sat": lambda: SMC(P, switching="sat"),
     "smc-tanh": lambda: SMC(P, switching="tanh", boundary_layer=0.05),
+    "lqr": lambda: LQR(P),
+    "lqr-no-feedforward": lambda: LQR(P, feedforward=False, tilt_compensation=False, dt=2e-3),
 }
 N = 6
 RNG = np.random.default_rng(11)
@@ -263,12 +266,15 @@ SMALL = with_robustness(
 )
 
 
+CHUNK_LAWS = ("pid", "smc", "lqr")
+
+
 def test_metrics_only_campaign_metrics_equal_the_traced_ones():
     """The online metrics a chunk now reads equal the post-hoc metrics on the traces (rmse to
     rounding: a sum in another order; every other column and flag bit for bit)."""
     rs = SMALL.robustness
     draws = draw_uncertainties(rs, 5, start=10)
-    jobs = [BatchJob(name, draws, rs) for name in ("pid", "smc")]
+    jobs = [BatchJob(name, draws, rs) for name in CHUNK_LAWS]
     traced = simulate_jobs(Runner(SMALL), jobs)
     bare = simulate_jobs(Runner(SMALL), jobs, metrics_only=True)
     for a, b in zip(traced, bare, strict=True):
@@ -295,13 +301,15 @@ def test_a_chunk_is_identical_with_the_kernel_on_and_off(monkeypatch):
 
     monkeypatch.setattr(compiled, "run_uncertain", counted)
     monkeypatch.setenv(compiled.ENV, "1")
-    on = run_chunk(SMALL, ("pid", "smc"), 3, 9)
-    assert calls == [True]  # PID and SMC stacked in one batch, through the kernel
+    on = run_chunk(SMALL, CHUNK_LAWS, 3, 9)
+    # PID and SMC stacked in one batch, the LQR (another sample time) in its own: all compiled
+    assert calls == [True, True]
     monkeypatch.setenv(compiled.ENV, "0")
-    off = run_chunk(SMALL, ("pid", "smc"), 3, 9)
+    off = run_chunk(SMALL, CHUNK_LAWS, 3, 9)
     assert set(on.columns) == set(off.columns)
     for key, column in off.columns.items():
         assert on.columns[key].dtype == column.dtype, key
         np.testing.assert_array_equal(on.columns[key], column, err_msg=key)
-    assert np.isfinite(on.columns["pid.rmse"]).all() and np.isfinite(on.columns["smc.rmse"]).all()
+    for name in CHUNK_LAWS:
+        assert np.isfinite(on.columns[f"{name}.rmse"]).all(), name
     assert math.isfinite(float(np.sum(on.columns["smc.control_total_variation"])))

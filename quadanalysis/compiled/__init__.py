@@ -14,9 +14,9 @@
   kernel steps the plant in between (:func:`run_hover_held`);
 * or the robustness campaigns' run (:func:`run_uncertain`, :mod:`quadanalysis.compiled.
   uncertain`): :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (every parameter
-  per run, with or without the motor lag) with those laws under measurement noise (drawn by
-  numpy, block by block, from the wrapper's streams) and output delay, several stacked in one
-  batch.
+  per run, with or without the motor lag) with those laws or the LQR under measurement noise
+  (drawn by numpy, block by block, from the wrapper's streams) and output delay, several
+  stacked in one batch.
 
 Anything else runs on the pure-Python engine, with the same results (tests hold the two
 paths equal to 1e-12). numba is imported only when a compiled run is first asked for, so
@@ -571,9 +571,9 @@ def run_uncertain(**options: Any) -> dict[str, Any] | None:
 
     Takes :func:`run_hover`'s keyword arguments (but ``spec``). Covers
     :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (exactly that class) with the
-    laws of :func:`law_spec`, wrapped in measurement noise and/or an output delay, or several
-    of those stacked in one batch (:mod:`quadanalysis.compiled.uncertain`); None for anything
-    else (then the pure-Python engine runs).
+    laws of :func:`law_spec` or the LQR, wrapped in measurement noise and/or an output delay,
+    or several of those stacked in one batch (:mod:`quadanalysis.compiled.uncertain`); None for
+    anything else (then the pure-Python engine runs).
     """
     from quadanalysis.robustness.plants import UncertainHoverPlant
 

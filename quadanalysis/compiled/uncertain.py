@@ -3,7 +3,8 @@
 The plant is :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (per-run mass, thrust
 factor, constant force, (1 − cos) gust, optional first-order motor lag state with its closed-form
 step); the laws are those of :func:`quadanalysis.compiled.hover._law` (PID with every option, SMC
-with every switching function, open loop), one law code and parameter row per run, so that a
+with every switching function, open loop) and the LQR (:func:`_campaign_law`), one law code and
+parameter row per run, so that a
 :class:`~quadanalysis.robustness.wrappers.StackedControllers` batch runs as one kernel call;
 the wrappers are :class:`~quadanalysis.robustness.wrappers.NoisyMeasurement` (per-run noise on
 the measured z and ż) and :class:`~quadanalysis.robustness.wrappers.DelayedOutput` (a FIFO of
@@ -29,6 +30,10 @@ from numba import njit
 from quadanalysis.compiled.hover import _JIT, N_LAW_PARAMETERS, _law, _metric_sample
 from quadanalysis.compiled.online import N_METRIC_SLOTS, N_PARAMETER_SLOTS, Q_TAIL_START
 
+# The LQR (quadanalysis.controllers.lqr.LQR), a law code beyond those of hover._law; its
+# parameter slots.
+LAW_LQR = 4
+L_K_ERROR, L_K_RATE, L_K_SUM, L_DT, L_MASS, L_G, L_FEEDFORWARD = range(7)
 # Plant flag bits (the branches of UncertainHoverPlant.step, decided per batch there too).
 F_NOMINAL_FACTOR, F_FORCE, F_GUST, F_LAG = 1, 2, 4, 8
 # Per-run plant parameter columns.
@@ -42,6 +47,23 @@ def _gust_force(t, amplitude, start, period):
     if t <= start or t >= start + period:
         return 0.0 * amplitude
     return amplitude * (0.5 * (1.0 - math.cos(2.0 * math.pi * (t - start) / period)))
+
+
+@njit(inline="always", **_JIT)
+def _campaign_law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
+    """:func:`quadanalysis.compiled.hover._law`, and the LQR (code :data:`LAW_LQR`)."""
+    if code == LAW_LQR:
+        # LQR.altitude_thrust on the level hover plant (no tilt division); s0: the error sum
+        # σ (m·s) that this sample uses, the signal the sum for the next one.
+        error = z - z_d
+        u = par[L_K_ERROR] * error + par[L_K_RATE] * (z_dot - z_d_dot) + par[L_K_SUM] * s0
+        s0 = s0 + par[L_DT] * error
+        if par[L_FEEDFORWARD] != 0.0:
+            thrust = par[L_MASS] * (par[L_G] - z_d_ddot) + u
+        else:
+            thrust = par[L_MASS] * par[L_G] + u
+        return thrust, s0, s0, s1, s2
+    return _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot)
 
 
 @njit(**_JIT)
@@ -186,7 +208,7 @@ def uncertain_runs(
                     z_measured = z + noise_z[j - j_base, i]
                     z_dot_measured = z_dot + noise_z_dot[j - j_base, i]
                 previous = u1
-                out, sig, s0, s1, s2 = _law(
+                out, sig, s0, s1, s2 = _campaign_law(
                     law,
                     lp,
                     s0,
@@ -374,6 +396,7 @@ class _Part:
 def _unwrap(controller, plant, rows):
     """The :class:`_Part` of ``controller`` on runs ``rows``, or None if not covered."""
     from quadanalysis.compiled import _law_spec
+    from quadanalysis.controllers.lqr import LQR
     from quadanalysis.robustness.wrappers import DelayedOutput, NoisyMeasurement
 
     noise = delay = None
@@ -386,13 +409,24 @@ def _unwrap(controller, plant, rows):
             delay, law = law, law.inner
         else:
             break
-    spec = _law_spec(law, plant)
+    spec = _law_spec(law, plant) if type(law) is not LQR else _lqr_spec(law)
     if spec is None:
         return None
     code, values, _width, signal = spec
     par = np.zeros(N_LAW_PARAMETERS)
     par[: values.size] = values
     return _Part(law, rows, code, par, signal, noise, delay)
+
+
+def _lqr_spec(law):
+    """(code, parameters, state width, signal) of an LQR.
+
+    Level attitude only: on the hover plants φ = θ = 0.0 exactly, where the law skips its tilt
+    division whether or not ``tilt_compensation`` is on.
+    """
+    values = np.array([law._k_error, law._k_rate, law._k_sum, law.sample_time, law._mass,
+                       law._g, 1.0 if law.feedforward else 0.0])  # fmt: skip
+    return LAW_LQR, values, 3, "integral"
 
 
 def _parts(controller, plant, n, single):
@@ -649,7 +683,11 @@ def run_uncertain(
     if progress is not None and not single:
         progress(1.0)
     for part in parts:
-        _write_back(part.law, part.code, law_state[part.rows], signal[part.rows], single)
+        if part.code == LAW_LQR:
+            state = law_state[part.rows, 0]
+            part.law._sum = float(state[0]) if single else state.copy()
+        else:
+            _write_back(part.law, part.code, law_state[part.rows], signal[part.rows], single)
     signals: dict = {}
     if single:
         if names and not divergence_time[0] == 0.0:
