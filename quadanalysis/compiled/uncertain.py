@@ -67,7 +67,9 @@ def _campaign_law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
 
 
 @njit(**_JIT)
-def uncertain_runs(
+def _runs_serial(
+    i_start,
+    i_stop,
     k_start,
     k_stop,
     n_steps,
@@ -113,17 +115,7 @@ def uncertain_runs(
     metric_par,
     met,
 ):
-    """Advance every live run over plant steps k_start <= k < k_stop (k_stop <= n_steps + 1).
-
-    Parameters (in place unless said): ``plant_par`` (N, :data:`N_PLANT_COLUMNS`) per-run plant
-    constants as the plant computes them (read only); ``codes`` (N,) and ``law_par`` (N, 11)
-    each run's law; ``law_state`` (N, 3); ``noisy`` (N,) whether run i's measurement gets
-    ``noise_z[j - j_base, i]`` (m) and ``noise_z_dot[j - j_base, i]`` (m/s) at controller sample
-    j (the caller keeps j within the block; the wrapper's (block, N) layout, not copied);
-    ``delays`` (N,) samples of output delay with the FIFO ``fifo`` (N, max delay) and its read
-    position ``fifo_pos`` (N,); ``x`` (N, 3) the state (z m, ż m/s, lagged thrust N); the rest
-    as :func:`quadanalysis.compiled.hover.hover_runs`.
-    """
+    """Runs i_start <= i < i_stop of :func:`uncertain_runs`, one after the other."""
     half_h2 = 0.5 * h * h
     ctrl_dt = h * ctrl_ratio
     tail_start = metric_par[Q_TAIL_START]
@@ -134,7 +126,7 @@ def uncertain_runs(
     lag = (flags & F_LAG) != 0
     n_states = rec_x.shape[2]
     gust_end = gust_start + gust_period
-    for i in range(x.shape[0]):
+    for i in range(i_start, i_stop):
         if diverged[i]:
             continue
         law = codes[i]
@@ -326,6 +318,466 @@ def uncertain_runs(
         acc[i, 1] = variation
         acc[i, 2] = at_limit
         signal[i] = sig
+
+
+@njit(**_JIT)
+def _runs_lockstep(
+    i_start,
+    i_stop,
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    rec_step,
+    refs,
+    g,
+    flags,
+    gust_start,
+    gust_period,
+    plant_par,
+    codes,
+    law_par,
+    law_state,
+    j_base,
+    noisy,
+    noise_z,
+    noise_z_dot,
+    delays,
+    fifo,
+    fifo_pos,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """Runs i_start <= i < i_stop of :func:`uncertain_runs` (a batch), advanced together.
+
+    A run's step is a chain of dependent operations, so a lone run waits on latency; a few
+    side by side fill the pipeline, and read their noise samples ``noise_z[j - j_base, i]``
+    from one cache line. Each run sees exactly the operations of :func:`_runs_serial`.
+    """
+    n = i_stop - i_start
+    half_h2 = 0.5 * h * h
+    ctrl_dt = h * ctrl_ratio
+    tail_start = metric_par[Q_TAIL_START]
+    has_signal = rec_sig.shape[0] > 0
+    nominal_factor = (flags & F_NOMINAL_FACTOR) != 0
+    has_force = (flags & F_FORCE) != 0
+    has_gust = (flags & F_GUST) != 0
+    lag = (flags & F_LAG) != 0
+    n_states = rec_x.shape[2]
+    gust_end = gust_start + gust_period
+    z = np.empty(n)
+    z_dot = np.empty(n)
+    thrust = np.empty(n)
+    u1 = np.empty(n)
+    u1_cmd = np.empty(n)
+    peak = np.empty(n)
+    variation = np.empty(n)
+    at_limit = np.empty(n)
+    sig = np.empty(n)
+    s0 = np.empty(n)
+    s1 = np.empty(n)
+    s2 = np.empty(n)
+    position = np.empty(n, dtype=np.int64)
+    live = np.empty(n, dtype=np.bool_)
+    for l in range(n):
+        i = i_start + l
+        z[l] = x[i, 0]
+        z_dot[l] = x[i, 1]
+        thrust[l] = x[i, 2]
+        u1[l] = held[i, 0]
+        u1_cmd[l] = held[i, 1]
+        peak[l] = acc[i, 0]
+        variation[l] = acc[i, 1]
+        at_limit[l] = acc[i, 2]
+        sig[l] = signal[i]
+        s0[l] = law_state[i, 0]
+        s1[l] = law_state[i, 1]
+        s2[l] = law_state[i, 2]
+        position[l] = fifo_pos[i]
+        live[l] = not diverged[i]
+    phase_c = k_start % ctrl_ratio
+    phase_r = k_start % rec_ratio
+    j = k_start // ctrl_ratio
+    r = -(-k_start // rec_ratio)
+    for k in range(k_start, k_stop):
+        t = k * h
+        recorded = phase_r == 0
+        control = (phase_c == 0 and k < n_steps) or k == 0
+        z_d = refs[j, 0]
+        if control or recorded or k == n_steps:
+            for l in range(n):
+                if not live[l]:
+                    continue
+                finite = math.isfinite(z[l]) and math.isfinite(z_dot[l])
+                if lag:
+                    finite = finite and math.isfinite(thrust[l])
+                if not (abs(z[l] - z_d) <= bound and finite):
+                    live[l] = False
+                    i = i_start + l
+                    diverged[i] = True
+                    divergence_time[i] = t
+                    row = rec_index[i]
+                    if row >= 0:  # records from the divergence on are NaN
+                        for q in range(r, rec_x.shape[1]):
+                            for c in range(n_states):
+                                rec_x[row, q, c] = math.nan
+                            for c in range(4):
+                                rec_u[row, q, c] = math.nan
+                            rec_cmd[row, q] = math.nan
+                            if has_signal:
+                                rec_sig[row, q] = math.nan
+        if control:
+            z_d_dot = refs[j, 1]
+            z_d_ddot = refs[j, 2]
+            for l in range(n):
+                if not live[l]:
+                    continue
+                i = i_start + l
+                z_measured = z[l]
+                z_dot_measured = z_dot[l]
+                if noisy[i]:
+                    z_measured = z[l] + noise_z[j - j_base, i]
+                    z_dot_measured = z_dot[l] + noise_z_dot[j - j_base, i]
+                lp = (
+                    law_par[i, 0],
+                    law_par[i, 1],
+                    law_par[i, 2],
+                    law_par[i, 3],
+                    law_par[i, 4],
+                    law_par[i, 5],
+                    law_par[i, 6],
+                    law_par[i, 7],
+                    law_par[i, 8],
+                    law_par[i, 9],
+                    law_par[i, 10],
+                )
+                previous = u1[l]
+                out, sig_l, s0_l, s1_l, s2_l = _campaign_law(
+                    codes[i],
+                    lp,
+                    s0[l],
+                    s1[l],
+                    s2[l],
+                    z_measured,
+                    z_dot_measured,
+                    z_d,
+                    z_d_dot,
+                    z_d_ddot,
+                )
+                sig[l] = sig_l
+                s0[l] = s0_l
+                s1[l] = s1_l
+                s2[l] = s2_l
+                delay = delays[i]
+                if delay > 0:
+                    command = fifo[i, position[l]]
+                    fifo[i, position[l]] = out
+                    position[l] += 1
+                    if position[l] == delay:
+                        position[l] = 0
+                else:
+                    command = out
+                u1_cmd[l] = command
+                applied = command
+                if command < low:
+                    applied = low
+                elif command > high:
+                    applied = high
+                u1[l] = applied
+                p = peak[l]
+                if math.isnan(applied) or math.isnan(p):
+                    peak[l] = math.nan
+                elif applied > p:
+                    peak[l] = applied
+                if k > 0:
+                    variation[l] += abs(applied - previous)
+                if limited and (
+                    applied - low <= limit_tolerance or high - applied <= limit_tolerance
+                ):
+                    at_limit[l] += ctrl_dt
+        if recorded:
+            for l in range(n):
+                if not live[l]:
+                    continue
+                i = i_start + l
+                row = rec_index[i]
+                if row >= 0:
+                    rec_x[row, r, 0] = z[l]
+                    rec_x[row, r, 1] = z_dot[l]
+                    if n_states == 3:
+                        rec_x[row, r, 2] = thrust[l]
+                    rec_u[row, r, 0] = u1[l]
+                    rec_u[row, r, 1] = 0.0
+                    rec_u[row, r, 2] = 0.0
+                    rec_u[row, r, 3] = 0.0
+                    rec_cmd[row, r] = u1_cmd[l]
+                    if has_signal:
+                        rec_sig[row, r] = sig[l]
+                if metric_on:
+                    _metric_sample(
+                        met,
+                        i,
+                        metric_par,
+                        r,
+                        r * rec_step,
+                        (r - 1) * rec_step,
+                        z[l],
+                        z_fine[r],
+                        u1[l],
+                        r >= tail_start,
+                    )
+            r += 1
+        if k == n_steps:
+            break
+        gust_on = has_gust and not (t + h <= gust_start or t >= gust_end)
+        for l in range(n):
+            if not live[l]:
+                continue
+            i = i_start + l
+            # UncertainHoverPlant.step, the same operations in the same order.
+            m = plant_par[i, C_MASS]
+            k_m = plant_par[i, C_K_OVER_M]
+            zl = z[l]
+            zdl = z_dot[l]
+            ul = u1[l]
+            if lag:
+                excess = thrust[l] - ul
+                z_dot_new = (
+                    zdl + plant_par[i, C_H_FREE] - k_m * (ul * h + excess * plant_par[i, C_C1])
+                )
+                z_new = (
+                    zl
+                    + h * zdl
+                    + plant_par[i, C_HH_FREE]
+                    - k_m * (ul * half_h2 + excess * plant_par[i, C_C2])
+                )
+                thrust[l] = ul + excess * plant_par[i, C_DECAY]
+            else:
+                if nominal_factor:
+                    acceleration = g - ul / m
+                else:
+                    acceleration = g - k_m * ul
+                if has_force:
+                    acceleration = acceleration + plant_par[i, C_FORCE_ACCEL]
+                z_new = zl + h * zdl + half_h2 * acceleration
+                z_dot_new = zdl + h * acceleration
+            if gust_on:
+                amplitude = plant_par[i, C_GUST]
+                f0 = _gust_force(t, amplitude, gust_start, gust_period) / m
+                fm = _gust_force(t + 0.5 * h, amplitude, gust_start, gust_period) / m
+                f1 = _gust_force(t + h, amplitude, gust_start, gust_period) / m
+                z_new = z_new + (h * h / 6.0) * (f0 + 2.0 * fm)
+                z_dot_new = z_dot_new + (h / 6.0) * (f0 + 4.0 * fm + f1)
+            z[l] = z_new
+            z_dot[l] = z_dot_new
+        phase_c += 1
+        if phase_c == ctrl_ratio:
+            phase_c = 0
+            j += 1
+        phase_r += 1
+        if phase_r == rec_ratio:
+            phase_r = 0
+    for l in range(n):
+        i = i_start + l
+        x[i, 0] = z[l]
+        x[i, 1] = z_dot[l]
+        x[i, 2] = thrust[l]
+        held[i, 0] = u1[l]
+        held[i, 1] = u1_cmd[l]
+        acc[i, 0] = peak[l]
+        acc[i, 1] = variation[l]
+        acc[i, 2] = at_limit[l]
+        signal[i] = sig[l]
+        law_state[i, 0] = s0[l]
+        law_state[i, 1] = s1[l]
+        law_state[i, 2] = s2[l]
+        fifo_pos[i] = position[l]
+
+
+#: Runs a batch advances side by side (:func:`_runs_lockstep`).
+LANES = 8
+
+
+@njit(**_JIT)
+def uncertain_runs(
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    rec_step,
+    refs,
+    g,
+    flags,
+    gust_start,
+    gust_period,
+    plant_par,
+    codes,
+    law_par,
+    law_state,
+    j_base,
+    noisy,
+    noise_z,
+    noise_z_dot,
+    delays,
+    fifo,
+    fifo_pos,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    single,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """Advance every live run over plant steps k_start <= k < k_stop (k_stop <= n_steps + 1).
+
+    Parameters (in place unless said): ``plant_par`` (N, :data:`N_PLANT_COLUMNS`) per-run plant
+    constants as the plant computes them (read only); ``codes`` (N,) and ``law_par`` (N, 11)
+    each run's law; ``law_state`` (N, 3); ``noisy`` (N,) whether run i's measurement gets
+    ``noise_z[j - j_base, i]`` (m) and ``noise_z_dot[j - j_base, i]`` (m/s) at controller sample
+    j (the caller keeps j within the block; the wrapper's (block, N) layout, not copied);
+    ``delays`` (N,) samples of output delay with the FIFO ``fifo`` (N, max delay) and its read
+    position ``fifo_pos`` (N,); ``x`` (N, 3) the state (z m, ż m/s, lagged thrust N); the rest
+    as :func:`quadanalysis.compiled.hover.hover_runs`. Single runs go one by one
+    (:func:`_runs_serial`), batches :data:`LANES` runs at a time (:func:`_runs_lockstep`).
+    """
+    n_runs = x.shape[0]
+    if single:
+        _runs_serial(
+            0,
+            n_runs,
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            ctrl_ratio,
+            rec_ratio,
+            rec_step,
+            refs,
+            g,
+            flags,
+            gust_start,
+            gust_period,
+            plant_par,
+            codes,
+            law_par,
+            law_state,
+            j_base,
+            noisy,
+            noise_z,
+            noise_z_dot,
+            delays,
+            fifo,
+            fifo_pos,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limited,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
+        return
+    for start in range(0, n_runs, LANES):
+        _runs_lockstep(
+            start,
+            min(start + LANES, n_runs),
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            ctrl_ratio,
+            rec_ratio,
+            rec_step,
+            refs,
+            g,
+            flags,
+            gust_start,
+            gust_period,
+            plant_par,
+            codes,
+            law_par,
+            law_state,
+            j_base,
+            noisy,
+            noise_z,
+            noise_z_dot,
+            delays,
+            fifo,
+            fifo_pos,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            limited,
+            low,
+            high,
+            limit_tolerance,
+            bound,
+            single,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
 
 
 def warm_up() -> None:
