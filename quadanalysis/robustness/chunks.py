@@ -6,7 +6,9 @@ streams (:func:`~quadanalysis.robustness.campaign.draw_uncertainties`), runs eve
 them and keeps, per draw, only the reduced metrics (:data:`CONTROLLER_COLUMNS`; no traces). A
 draw's numbers depend on its index alone, so any chunk size, any number of workers and any
 scheduler give bit-identical columns, and :func:`aggregate` computes the same statistics from
-them: exact percentiles over every draw, rates from exact counts.
+them: exact percentiles over every draw, rates from exact counts. A chunk's batches keep no
+traces (``simulate_jobs(metrics_only=True)``: the step metrics are folded in as the runs go),
+so its memory is linear in its draws and independent of the duration.
 
 Columns are named ``"<controller>.<metric>"`` and ``"draws.<parameter>"``. Per draw and
 controller a chunk keeps six float64 metrics, three flags and a solver-failure count (55 bytes),
