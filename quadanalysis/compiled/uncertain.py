@@ -118,8 +118,8 @@ def uncertain_runs(
     Parameters (in place unless said): ``plant_par`` (N, :data:`N_PLANT_COLUMNS`) per-run plant
     constants as the plant computes them (read only); ``codes`` (N,) and ``law_par`` (N, 11)
     each run's law; ``law_state`` (N, 3); ``noisy`` (N,) whether run i's measurement gets
-    ``noise_z[j - j_base, i]`` (m) and ``noise_z_dot[j - j_base, i]`` (m/s) at controller sample
-    j (the caller keeps j within the block; the wrapper's (block, N) layout, not copied);
+    ``noise_z[i, j - j_base]`` (m) and ``noise_z_dot[i, j - j_base]`` (m/s) at controller sample
+    j (the caller keeps j within the block; one run's block contiguous, read in order);
     ``delays`` (N,) samples of output delay with the FIFO ``fifo`` (N, max delay) and its read
     position ``fifo_pos`` (N,); ``x`` (N, 3) the state (z m, ż m/s, lagged thrust N); the rest
     as :func:`quadanalysis.compiled.hover.hover_runs`.
@@ -205,8 +205,8 @@ def uncertain_runs(
                 z_measured = z
                 z_dot_measured = z_dot
                 if is_noisy:
-                    z_measured = z + noise_z[j - j_base, i]
-                    z_dot_measured = z_dot + noise_z_dot[j - j_base, i]
+                    z_measured = z + noise_z[i, j - j_base]
+                    z_dot_measured = z_dot + noise_z_dot[i, j - j_base]
                 previous = u1
                 out, sig, s0, s1, s2 = _campaign_law(
                     law,
@@ -487,16 +487,16 @@ def _plant_table(plant, n, single, h):
 
 
 def _noise_block(parts, index, n, width, single):
-    """Block ``index`` of every noisy run's scaled noise: (σ_z n_z, σ_ż n_ż), each (width, N).
+    """Block ``index`` of every noisy run's scaled noise: (σ_z n_z, σ_ż n_ż), each (N, width).
 
     Drawn from each wrapper's own streams and scaled as :class:`NoisyMeasurement` does (the
     same generators in the same order, the same products), so the kernel sees its numbers.
+    Transposed from the wrapper's (width, N): the kernel runs one run after the other, and a
+    run's samples in a row cost less to read than the copy (measured, ~5 % of a draw).
     """
+    noise_z = np.zeros((n, width))
+    noise_z_dot = np.zeros((n, width))
     noisy = [part for part in parts if part.noise is not None]
-    whole = len(noisy) == 1 and noisy[0].rows == slice(0, n)
-    if not whole:
-        noise_z = np.zeros((width, n))
-        noise_z_dot = np.zeros((width, n))
     for part in noisy:
         wrapper = part.noise
         block = wrapper._streams.draw(index)
@@ -514,10 +514,8 @@ def _noise_block(parts, index, n, width, single):
             scaled = (sigma_z * block[0, :, :1], sigma_z_dot * block[1, :, :1])
         else:
             scaled = (sigma_z * block[0], sigma_z_dot * block[1])
-        if whole:
-            noise_z, noise_z_dot = scaled
-        else:
-            noise_z[:, part.rows], noise_z_dot[:, part.rows] = scaled
+        noise_z[part.rows] = scaled[0].T
+        noise_z_dot[part.rows] = scaled[1].T
         # Leave the wrapper where the pure-Python engine would be after this block.
         wrapper._block_index = index
     return noise_z, noise_z_dot
@@ -621,7 +619,7 @@ def run_uncertain(
         width = max(1, -(-n_samples // 20))
     else:
         width = n_samples
-    noise_z = noise_z_dot = np.zeros((1, n))
+    noise_z = noise_z_dot = np.zeros((n, 1))
     for b in range(-(-n_samples // width)):
         j_base = b * width
         k_start = j_base * ctrl_ratio
