@@ -3,8 +3,10 @@
 A campaign draws N off-nominal vehicles, runs each controller on them in vectorized batches of
 the simulation engine (recorded every ``record_step``), and reduces each run to the step metrics
 of :func:`quadanalysis.metrics.response_metrics` (the thrust figures are the engine's,
-accumulated at every controller sample). Every controller sees the same draws and the same noise
-sequences (common random numbers).
+accumulated at every controller sample). :func:`monte_carlo` and the chunks keep no traces: the
+metrics are folded in as the runs go (``simulate_jobs(metrics_only=True)``, the same definitions
+on the same record grid; only ``rmse`` can differ from the traced value, by rounding). Every
+controller sees the same draws and the same noise sequences (common random numbers).
 
 Draw i has its own random streams, spawned from the one seed: its parameters come from
 ``default_rng(SeedSequence(seed, spawn_key=(i, 0)))`` (:func:`draw_seed`) and its measurement
