@@ -645,19 +645,21 @@ def simulate(
         metric_setup=metric_setup,
     )
     recorded = None
-    full_spec = compiled.full_spec(controller, plant)  # the 6-DOF plants (compiled.sixdof)
-    if full_spec is not None and compiled.enabled(jit):
-        recorded = compiled.run_full(spec=full_spec, references=ref_ctrl, **options)
     spec = compiled.law_spec(controller, plant)
-    if spec is not None and compiled.enabled(jit):
-        recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
-    elif (
-        spec is None
-        and type(plant) is HoverPlant
-        and ctrl_ratio >= compiled.HELD_MIN_RATIO
-        and compiled.enabled(jit)
-    ):
-        recorded = compiled.run_hover_held(references=ref_ctrl, **options)
+    if compiled.enabled(jit):
+        if spec is not None:
+            recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
+        elif type(plant) is HoverPlant:
+            if ctrl_ratio >= compiled.HELD_MIN_RATIO:
+                recorded = compiled.run_hover_held(references=ref_ctrl, **options)
+        else:
+            # the 6-DOF plants (compiled.sixdof), else the robustness plant and wrappers
+            # (compiled.uncertain); each None for what it does not cover
+            full_spec = compiled.full_spec(controller, plant)
+            if full_spec is not None:
+                recorded = compiled.run_full(spec=full_spec, references=ref_ctrl, **options)
+            else:
+                recorded = compiled.run_uncertain(references=ref_ctrl, **options)
     engine_name = "compiled" if recorded is not None else "python"
     if (
         recorded is None

@@ -11,7 +11,12 @@
   :class:`~quadanalysis.simulate.OpenLoop` — exactly these classes, not subclasses, which may
   change the law — compiled whole; any other law on the hover plant (the MPC's) sampled at
   least every :data:`HELD_MIN_RATIO` plant steps runs in Python at its samples while the
-  kernel steps the plant in between (:func:`run_hover_held`).
+  kernel steps the plant in between (:func:`run_hover_held`);
+* or the robustness campaigns' run (:func:`run_uncertain`, :mod:`quadanalysis.compiled.
+  uncertain`): :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (every parameter
+  per run, with or without the motor lag) with those laws or the LQR under measurement noise
+  (drawn by numpy, block by block, from the wrapper's streams) and output delay, several
+  stacked in one batch.
 
 The 6-DOF plants (:class:`~quadanalysis.simulate.FullPlant`,
 :class:`~quadanalysis.robustness.plants.DisturbedFullPlant`) with the PD attitude stabilizer
@@ -45,6 +50,7 @@ __all__ = [
     "law_spec",
     "run_hover",
     "run_hover_held",
+    "run_uncertain",
     "warm_up",
     "compile_seconds",
 ]
@@ -58,6 +64,7 @@ _ON, _OFF = ("", "1", "true", "yes", "on"), ("0", "false", "no", "off")
 _PARALLEL_RUNS = 64
 _PARALLEL_WORK = 2_000_000
 _module: Any = None
+_uncertain_module: Any = None
 _compile_seconds: float | None = None
 
 
@@ -620,3 +627,36 @@ def run_full(**options: Any) -> dict[str, Any] | None:
     from quadanalysis.compiled import sixdof
 
     return sixdof.run_full(**options)
+
+
+# ---------------------------------------------------------------- robustness plants
+# The campaigns' runs (quadanalysis.compiled.uncertain): kept apart from the hover kernels
+# above so that the two evolve (and merge) independently.
+
+
+def _uncertain_kernels() -> Any:
+    global _uncertain_module, _compile_seconds
+    if _uncertain_module is None:
+        start = time.perf_counter()
+        from quadanalysis.compiled import uncertain
+
+        uncertain.warm_up()
+        _compile_seconds = (_compile_seconds or 0.0) + time.perf_counter() - start
+        _uncertain_module = uncertain
+    return _uncertain_module
+
+
+def run_uncertain(**options: Any) -> dict[str, Any] | None:
+    """The engine's result dict for a run on the robustness campaigns' uncertain hover plant.
+
+    Takes :func:`run_hover`'s keyword arguments (but ``spec``). Covers
+    :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (exactly that class) with the
+    laws of :func:`law_spec` or the LQR, wrapped in measurement noise and/or an output delay,
+    or several of those stacked in one batch (:mod:`quadanalysis.compiled.uncertain`); None for
+    anything else (then the pure-Python engine runs).
+    """
+    from quadanalysis.robustness.plants import UncertainHoverPlant
+
+    if type(options["plant"]) is not UncertainHoverPlant:
+        return None
+    return _uncertain_kernels().run_uncertain(**options)
