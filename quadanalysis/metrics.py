@@ -228,7 +228,8 @@ def step_metrics(
             (``t >= t[-1] - 0.05 (t[-1] - t[0])``; at least the last sample).
 
         Each value is a float for 1-D ``y`` and an ``(N,)`` array for a batch. A zero step
-        (``final == initial``) gives NaN for everything but ``steady_state_error``; a run
+        (``final == initial``, or a step so small that ``(y - initial) / (final - initial)``
+        overflows) gives NaN for everything but ``steady_state_error``; a run
         with a non-finite sample, ``initial`` or ``final`` gives NaN for everything.
 
     Raises
@@ -267,7 +268,14 @@ def step_metrics(
     span = yf - y0
     zero = span == 0.0
     safe_span = np.where(zero, 1.0, span)
-    x = (yy - y0[:, None]) / safe_span[:, None]
+    with np.errstate(over="ignore"):
+        x = (yy - y0[:, None]) / safe_span[:, None]
+    # A step so small against the response that the normalised response overflows (a
+    # subnormal step, say) is no step to double precision: its metrics are a zero step's.
+    vanishing = ~zero & ~np.all(np.isfinite(x), axis=-1)
+    if np.any(vanishing):
+        zero = zero | vanishing
+        x = np.where(vanishing[:, None], 0.0, x)
     rows = np.arange(n)
 
     rise = _first_crossing(tt, x, _RISE_HIGH) - _first_crossing(tt, x, _RISE_LOW)

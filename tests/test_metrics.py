@@ -8,7 +8,7 @@ import math
 import control as ct
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -312,8 +312,31 @@ def batches(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return t, y, ref, u
 
 
+def test_a_subnormal_step_is_a_zero_step_without_warnings() -> None:
+    # found by hypothesis: a step of 5e-324 made the normalised response overflow
+    t = np.array([0.0, 1.0, 2.0])
+    with np.errstate(all="raise", under="ignore"):
+        tiny = step_metrics(t, np.array([1.0, 1.0, 1.0]), initial=0.0, final=5e-324)
+        none = step_metrics(t, np.array([1.0, 1.0, 1.0]), initial=0.0, final=0.0)
+        batch = step_metrics(
+            t, np.array([[1.0, 1.0, 1.0], [0.0, 0.5, 1.0]]), initial=0.0, final=[5e-324, 1.0]
+        )
+    for key in ("rise_time", "settling_time", "overshoot_pct", "peak_time", "peak"):
+        assert math.isnan(tiny[key]) and math.isnan(none[key])
+        assert math.isnan(batch[key][0]) and math.isfinite(batch[key][1])
+    assert tiny["steady_state_error"] == pytest.approx(-1.0)
+
+
 @settings(max_examples=60, deadline=None)
 @given(batches())
+@example(
+    (
+        np.array([0.0, 1.0, 2.0]),
+        np.array([[1.0, 1.0, 1.0]]),
+        np.array([[5e-324, 0.0, 0.0]]),
+        np.array([[0.0, 0.0, 0.0]]),
+    )
+)
 def test_batch_equals_single_calls(data: tuple) -> None:
     t, y, ref, u = data
     kw = {"hover_thrust": 6.0, "limits": (0.0, 12.0)}
