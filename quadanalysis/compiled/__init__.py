@@ -377,6 +377,32 @@ def run_hover(
         signals = {}
         if signal_name and not divergence_time[0] == 0.0:
             signals = {signal_name: rec_sig[0]}
+    else:
+        signals = {signal_name: rec_sig} if signal_name else {}
+    return _engine_result(
+        single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
+        met if metric_on else None,
+    )  # fmt: skip
+
+
+def _engine_result(
+    single: bool,
+    rec_x: np.ndarray,
+    rec_u: np.ndarray,
+    rec_cmd: np.ndarray,
+    diverged: np.ndarray,
+    divergence_time: np.ndarray,
+    acc: np.ndarray,
+    signals: dict[str, np.ndarray],
+    metric_rows: np.ndarray | None,
+) -> dict[str, Any]:
+    """The pure-Python engine's result dict from a kernel's arrays (every compiled driver).
+
+    ``rec_x``, ``rec_u``, ``rec_cmd`` are the records (kept runs first), ``acc`` the per-run
+    peak thrust (N), total variation (N) and time at the limits (s), ``signals`` already in
+    the result's shape; a single run gives row 0 as plain floats.
+    """
+    if single:
         out = {
             "state": rec_x[0],
             "u": rec_u[0],
@@ -395,13 +421,13 @@ def run_hover(
             "u1_commanded": rec_cmd,
             "diverged": diverged,
             "divergence_time": divergence_time,
-            "signals": {signal_name: rec_sig} if signal_name else {},
+            "signals": signals,
             "peak_thrust": acc[:, 0].copy(),
             "control_total_variation": acc[:, 1].copy(),
             "time_at_limit": acc[:, 2].copy(),
         }
-    if metric_on:
-        out["metric_rows"] = met
+    if metric_rows is not None:
+        out["metric_rows"] = metric_rows
     return out
 
 
@@ -580,32 +606,12 @@ def run_hover_held(
             store[index[i], after] = math.nan
     if single:
         signals = {} if divergence_time[0] == 0.0 else {k: v[0] for k, v in stores.items()}
-        out = {
-            "state": rec_x[0],
-            "u": rec_u[0],
-            "u1_commanded": rec_cmd[0],
-            "diverged": bool(diverged[0]),
-            "divergence_time": float(divergence_time[0]),
-            "signals": signals,
-            "peak_thrust": float(acc[0, 0]),
-            "control_total_variation": float(acc[0, 1]),
-            "time_at_limit": float(acc[0, 2]),
-        }
     else:
-        out = {
-            "state": rec_x,
-            "u": rec_u,
-            "u1_commanded": rec_cmd,
-            "diverged": diverged,
-            "divergence_time": divergence_time,
-            "signals": stores,
-            "peak_thrust": acc[:, 0].copy(),
-            "control_total_variation": acc[:, 1].copy(),
-            "time_at_limit": acc[:, 2].copy(),
-        }
-    if metric_on:
-        out["metric_rows"] = met
-    return out
+        signals = stores
+    return _engine_result(
+        single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
+        met if metric_on else None,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------- the 6-DOF plants (issue 13)

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from quadanalysis.compiled.hover import _metric_sample
+from quadanalysis.compiled.hover import _metric_sample, _nan_records
 from quadanalysis.compiled.online import N_METRIC_SLOTS, N_PARAMETER_SLOTS, Q_TAIL_START
 
 # Law codes, as in quadanalysis.compiled.hover (HELD: U1 given by Python in law_state[i, 0]).
@@ -371,15 +371,7 @@ def _full_run(
         if phase_r == rec_ratio:
             phase_r = 0
     if diverged[i] and row >= 0:
-        # Records from the divergence on are NaN (the arrays arrive uninitialised).
-        for q in range(r, rec_x.shape[1]):
-            for c in range(N_STATES):
-                rec_x[row, q, c] = math.nan
-            for c in range(4):
-                rec_u[row, q, c] = math.nan
-            rec_cmd[row, q] = math.nan
-            if has_signal:
-                rec_sig[row, q] = math.nan
+        _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal)
     law_state[i, 0] = s0
     law_state[i, 1] = s1
     law_state[i, 2] = s2

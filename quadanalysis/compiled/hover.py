@@ -416,15 +416,7 @@ def _hover_range(
             if phase_r == rec_ratio:
                 phase_r = 0
         if diverged[i] and row >= 0:
-            # Records from the divergence on are NaN (the arrays arrive uninitialised).
-            for q in range(r, rec_x.shape[1]):
-                for c in range(2):
-                    rec_x[row, q, c] = math.nan
-                for c in range(4):
-                    rec_u[row, q, c] = math.nan
-                rec_cmd[row, q] = math.nan
-                if has_signal:
-                    rec_sig[row, q] = math.nan
+            _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal)
         law_state[i, 0] = s0
         law_state[i, 1] = s1
         law_state[i, 2] = s2
@@ -440,11 +432,12 @@ def _hover_range(
 
 @njit(**_JIT)
 def _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal):
-    # Records from a divergence on are NaN (the arrays arrive uninitialised).
+    # Records from a divergence on are NaN (the arrays arrive uninitialised); every kernel's
+    # state width (2 hover, 3 with a motor lag, 12 for the 6-DOF plant).
     for q in range(r, rec_x.shape[1]):
-        for c in range(2):
+        for c in range(rec_x.shape[2]):
             rec_x[row, q, c] = math.nan
-        for c in range(4):
+        for c in range(rec_u.shape[2]):
             rec_u[row, q, c] = math.nan
         rec_cmd[row, q] = math.nan
         if has_signal:

@@ -356,32 +356,13 @@ def run_full(
     _write_back(parts, law_state, single)
     signals = _signals(parts, stores, rec_sig, index, rows_kept, n, n_rec, single)
     if single:
-        out = {
-            "state": rec_x[0],
-            "u": rec_u[0],
-            "u1_commanded": rec_cmd[0],
-            "diverged": bool(diverged[0]),
-            "divergence_time": float(divergence_time[0]),
-            "signals": {} if divergence_time[0] == 0.0 else {k: v[0] for k, v in signals.items()},
-            "peak_thrust": float(acc[0, 0]),
-            "control_total_variation": float(acc[0, 1]),
-            "time_at_limit": float(acc[0, 2]),
-        }
-    else:
-        out = {
-            "state": rec_x,
-            "u": rec_u,
-            "u1_commanded": rec_cmd,
-            "diverged": diverged,
-            "divergence_time": divergence_time,
-            "signals": signals,
-            "peak_thrust": acc[:, 0].copy(),
-            "control_total_variation": acc[:, 1].copy(),
-            "time_at_limit": acc[:, 2].copy(),
-        }
-    if metric_on:
-        out["metric_rows"] = met
-    return out
+        signals = {} if divergence_time[0] == 0.0 else {k: v[0] for k, v in signals.items()}
+    from quadanalysis.compiled import _engine_result
+
+    return _engine_result(
+        single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
+        met if metric_on else None,
+    )  # fmt: skip
 
 
 def _run_held(

@@ -27,7 +27,13 @@ import math
 import numpy as np
 from numba import njit
 
-from quadanalysis.compiled.hover import _JIT, N_LAW_PARAMETERS, _law, _metric_sample
+from quadanalysis.compiled.hover import (
+    _JIT,
+    N_LAW_PARAMETERS,
+    _law,
+    _metric_sample,
+    _nan_records,
+)
 from quadanalysis.compiled.online import N_METRIC_SLOTS, N_PARAMETER_SLOTS, Q_TAIL_START
 
 # The LQR (quadanalysis.controllers.lqr.LQR), a law code beyond those of hover._law; its
@@ -304,15 +310,7 @@ def uncertain_runs(
             if phase_r == rec_ratio:
                 phase_r = 0
         if diverged[i] and row >= 0:
-            # Records from the divergence on are NaN (the arrays arrive uninitialised).
-            for q in range(r, rec_x.shape[1]):
-                for c in range(n_states):
-                    rec_x[row, q, c] = math.nan
-                for c in range(4):
-                    rec_u[row, q, c] = math.nan
-                rec_cmd[row, q] = math.nan
-                if has_signal:
-                    rec_sig[row, q] = math.nan
+            _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal)
         law_state[i, 0] = s0
         law_state[i, 1] = s1
         law_state[i, 2] = s2
@@ -703,30 +701,9 @@ def run_uncertain(
             mine = kept_owner == name
             store[mine] = rec_sig[mine]
             signals[name] = store
-    if single:
-        out = {
-            "state": rec_x[0],
-            "u": rec_u[0],
-            "u1_commanded": rec_cmd[0],
-            "diverged": bool(diverged[0]),
-            "divergence_time": float(divergence_time[0]),
-            "signals": signals,
-            "peak_thrust": float(acc[0, 0]),
-            "control_total_variation": float(acc[0, 1]),
-            "time_at_limit": float(acc[0, 2]),
-        }
-    else:
-        out = {
-            "state": rec_x,
-            "u": rec_u,
-            "u1_commanded": rec_cmd,
-            "diverged": diverged,
-            "divergence_time": divergence_time,
-            "signals": signals,
-            "peak_thrust": acc[:, 0].copy(),
-            "control_total_variation": acc[:, 1].copy(),
-            "time_at_limit": acc[:, 2].copy(),
-        }
-    if metric_on:
-        out["metric_rows"] = met
-    return out
+    from quadanalysis.compiled import _engine_result
+
+    return _engine_result(
+        single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
+        met if metric_on else None,
+    )  # fmt: skip
