@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import base64
 import concurrent.futures
+import copy
 import math
 import os
 import re
 import threading
-from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -35,11 +35,22 @@ from quadanalysis.figures.study_figures import (
     controller_figures,
     plan_figures,
 )
-from quadanalysis.figures.style import figure_bytes, figure_png, figure_svg
+from quadanalysis.figures.style import figure_bytes, figure_png, figure_svg, png_size
 from quadanalysis.interrupts import REPORT_WORKER_MODULES, start_process_pool, stop_workers
 from quadanalysis.paper import prose_number
-from quadanalysis.provenance import PACKAGES, ProvenanceError, source_date_epoch
+from quadanalysis.provenance import PACKAGES, ProvenanceError
 from quadanalysis.publish import OutputDirectory
+from quadanalysis.report_pdf import (
+    PDF_INSTALL_ADVICE,
+    PDFBackendError,
+    ReportError,
+    StaleLayout,
+    figure_token,
+    fill_figures,
+    lay_out_pdf,
+    png_pixel_data,
+    render_pdf,
+)
 from quadanalysis.settings import Settings
 from quadanalysis.simulate import dumps_strict
 from quadanalysis.study import ROBUSTNESS_HIDDEN_KEYS, RUN_SCENARIOS, Study, error_text, run_study
@@ -66,6 +77,9 @@ __all__ = [
     "metrics_csv",
     "render_html",
     "render_pdf",
+    "png_pixel_data",
+    "collect_pending",
+    "Collected",
     "build_report",
     "report_files",
     "format_number",
@@ -73,26 +87,6 @@ __all__ = [
 ]
 
 Progress = Callable[[str], None] | None
-
-#: What to install when weasyprint or its system libraries cannot be loaded.
-PDF_INSTALL_ADVICE = (
-    "install the PDF backend: on Debian/Ubuntu `apt-get install libpango-1.0-0 "
-    "libpangoft2-1.0-0` (the Pango libraries weasyprint loads), and `pip install weasyprint` "
-    "in this environment"
-)
-
-
-class ReportError(RuntimeError):
-    """The report could not be built (the message says why)."""
-
-
-class PDFBackendError(ReportError):
-    """weasyprint (or the Pango libraries it loads) is missing.
-
-    Raised by :func:`build_report` *after* ``report.html``, ``results.json`` and the figures
-    have been written; the message says exactly what to install.
-    """
-
 
 #: The paper's tables, numbered as in the paper.
 TABLE_MANIFEST: dict[str, dict[str, str]] = {
@@ -274,6 +268,8 @@ class _FigureRendering:
         self.images: dict[str, dict[str, Any]] = {}
         self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
+        #: Figure key → the pixel size of its PNG (known once it is drawn: :func:`png_size`).
+        self.sizes: dict[str, tuple[int, int]] = {}
         #: Figures whose PNG was rendered here, their SVG not yet sent to the workers.
         self.svg_later: list[tuple[str, Any]] = []
 
@@ -292,6 +288,7 @@ class _FigureRendering:
                 continue
             try:
                 figure = planned.draw()
+                self.sizes[planned.key] = png_size(figure)
                 if self.executor is not None and not (here and not self._worker_free()):
                     self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
                 elif self.executor is not None:
@@ -311,12 +308,17 @@ class _FigureRendering:
                     entry["notes"].append(f"Its data file could not be written: {error}")
 
     def _worker_free(self) -> bool:
-        """A worker would start a figure at once: the other tasks and the figures on the
-        workers fewer than the workers."""
+        """A figure should go to the workers: one would start it at once (the other tasks
+        and the figures on the workers fewer than the workers), or the other tasks (the
+        robustness campaign, which this process waits for) are done, so that this process
+        goes on to what only it can do (the claims, the HTML, the PDF's layout)."""
         if self.others_running is None or self.workers <= 0:
             return False
+        others = self.others_running()
+        if others == 0:
+            return True
         rendering = sum(not future.done() for future in self.pending.values())
-        return self.others_running() + rendering < self.workers
+        return others + rendering < self.workers
 
     def draw_shared(self, planned_figures: Iterable[Any]) -> None:
         """Draw the figures not drawn yet and render them on the workers and here at once:
@@ -345,6 +347,15 @@ class _FigureRendering:
                     self.entries[key].update(status="failed", error=error_text(error), files={})
                     del self.images[key]
         self.svg_later.clear()
+
+    def png(self, key: str) -> bytes:
+        """Figure ``key``'s PNG, waiting for its worker if need be (KeyError if it failed)."""
+        if key in self.pending:
+            try:
+                self.images[key] = self.pending.pop(key).result()
+            except Exception as error:
+                self.entries[key].update(status="failed", error=error_text(error), files={})
+        return self.images[key]["png"]
 
     def finish(self, order: list[str]) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
         self.send_svgs()
@@ -505,6 +516,75 @@ def collect(
     images : dict
         Figure key → ``{"svg": bytes, "png": bytes}``.
     """
+    return collect_pending(config, progress).finish()
+
+
+class Collected:
+    """A study computed and its figures drawn, their rendering perhaps still running on the
+    report's worker processes (:func:`collect_pending`).
+
+    Meanwhile :meth:`draft` gives ``results.json`` as it will be if every figure renders, and
+    each figure's PNG size, which is all the PDF's layout needs; :meth:`finish` waits for the
+    figures.
+    """
+
+    def __init__(
+        self,
+        study: Study | None = None,
+        rendering: _FigureRendering | None = None,
+        order: list[str] | None = None,
+        *,
+        results: dict[str, Any] | None = None,
+        images: dict[str, dict[str, bytes]] | None = None,
+    ) -> None:
+        self._study, self._rendering, self._order = study, rendering, order or []
+        self._finished = (results, images) if results is not None else None
+
+    @classmethod
+    def done(cls, results: dict[str, Any], images: dict[str, dict[str, bytes]]) -> Collected:
+        """A collection already finished (``results`` and ``images`` as :func:`collect`'s)."""
+        return cls(results=results, images=images)
+
+    def draft(self) -> tuple[dict[str, Any], dict[str, tuple[int, int]]] | None:
+        """``results.json`` if every figure still rendering renders, and figure key → PNG
+        size; None if nothing is still rendering (then :meth:`finish` has it all)."""
+        rendering = self._rendering
+        if self._finished is not None or rendering is None or not rendering.pending:
+            return None
+        entries = {key: copy.deepcopy(rendering.entries[key]) for key in self._order}
+        return results_data(self._study, entries), dict(rendering.sizes)
+
+    def png(self, key: str) -> bytes:
+        """Figure ``key``'s PNG, waited for if it is still rendering (KeyError if it failed)."""
+        if self._finished is not None:
+            return self._finished[1][key]["png"]
+        return self._rendering.png(key)
+
+    def finish(self) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
+        """``(results, images)`` as :func:`collect` returns them, once every figure is done."""
+        if self._finished is None:
+            entries, images = self._rendering.finish(self._order)
+            self._finished = (results_data(self._study, entries), images)
+        return self._finished
+
+
+def collect_pending(
+    config: Settings, progress: Progress = None, *, lay_out: bool = False
+) -> Collected:
+    """Compute the study and draw its figures, leaving the last ones rendering on the workers.
+
+    Parameters
+    ----------
+    config : Settings
+    progress : callable(str) or None
+    lay_out : bool
+        This process lays the PDF out next (:func:`~quadanalysis.report_pdf.lay_out_pdf`):
+        the figures drawn last all go to the workers instead of one being rendered here.
+
+    Returns
+    -------
+    Collected
+    """
     pool = None
     try:
         pool = _start_pool()
@@ -521,21 +601,26 @@ def collect(
         )
         _call(progress, "figures")
         planned = plan_figures(study)
-        # the rest (the robustness figures) on the workers and here; the SVGs of the figures
-        # rendered here so far are sent to the workers after them, and are made while this
-        # process renders the HTML and the PDF
-        rendering.draw_shared(planned)
-        entries, images = rendering.finish([p.key for p in planned])
+        if lay_out and pool is not None:
+            # the rest (the robustness figures) on the workers, the SVGs of the figures
+            # rendered here after them: this process lays out the PDF meanwhile
+            rendering.draw(planned)
+            rendering.send_svgs()
+        else:
+            # the rest on the workers and here; the SVGs of the figures rendered here so far
+            # are sent to the workers after them, and are made while this process renders
+            # the HTML and the PDF
+            rendering.draw_shared(planned)
     except BaseException:
         if pool is not None:
             stop_workers(pool)  # an interrupt must not wait for the running tasks
         raise
     if pool is not None:
-        # the SVGs of the figures rendered here are still on the workers: they finish while
-        # the HTML and the PDF are made, and are waited for when the files are written
+        # the figures still on the workers finish while the HTML and the PDF are made, and
+        # are waited for when they are needed (the PNGs) or the files are written (the SVGs)
         pool.shutdown(wait=False)
         _FINISHING.append(pool)
-    return results_data(study, entries), images
+    return Collected(study, rendering, [p.key for p in planned])
 
 
 #: Worker processes of the report (:func:`_start_pool`).
@@ -573,6 +658,12 @@ class _Tracked(concurrent.futures.Executor):
 
 #: Pools of :func:`collect` whose workers are finishing the SVGs (joined by build_report).
 _FINISHING: list[concurrent.futures.Executor] = []
+
+
+def _stop_finishing() -> None:
+    """Stop the workers of :func:`collect_pending`'s pools now (an error or an interrupt)."""
+    while _FINISHING:
+        stop_workers(_FINISHING.pop())
 
 
 def _join_workers() -> None:
@@ -710,11 +801,17 @@ def render_html(results: dict[str, Any], figures: dict[str, dict[str, bytes]]) -
     str
         One self-contained HTML document (inline CSS, data-URI PNG images, no script).
     """
-    env = _environment()
     images = {
         key: "data:image/png;base64," + base64.b64encode(data["png"]).decode("ascii")
         for key, data in figures.items()
     }
+    return _render_html(results, images)
+
+
+def _render_html(results: dict[str, Any], images: dict[str, str]) -> str:
+    """The report HTML with ``images`` (figure key → the ``src`` of its image)."""
+    env = _environment()
+    figures = images
     manifest = [
         {"key": s.key, "label": s.label, "caption": s.caption, "scenario": s.scenario,
          "controller": s.controller, "paper_says": s.paper_says}
@@ -764,174 +861,6 @@ def render_html(results: dict[str, Any], figures: dict[str, dict[str, bytes]]) -
     )
 
 
-def _import_weasyprint() -> Any:
-    try:
-        import weasyprint
-    except (ImportError, OSError) as error:
-        raise PDFBackendError(
-            f"the PDF backend cannot be loaded ({type(error).__name__}: {error}); "
-            f"{PDF_INSTALL_ADVICE}"
-        ) from error
-    return weasyprint
-
-
-#: The PNG colour type of 8-bit RGB (IHDR), and the chunk layout: length, type, data, CRC.
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_PNG_RGB = 2
-
-
-def png_pixel_data(data: bytes) -> bytes | None:
-    """The zlib stream of an 8-bit RGB, non-interlaced PNG (its IDAT chunks joined): what a
-    PDF image with ``/FlateDecode`` and the PNG predictors (``/Predictor 15``, ``/Colors 3``)
-    stores. None for any other PNG (or anything else).
-
-    Parameters
-    ----------
-    data : bytes
-        A PNG file.
-
-    Returns
-    -------
-    bytes or None
-    """
-    if not data.startswith(_PNG_SIGNATURE):
-        return None
-    position, idat = len(_PNG_SIGNATURE), []
-    while position + 8 <= len(data):
-        length = int.from_bytes(data[position : position + 4], "big")
-        kind = data[position + 4 : position + 8]
-        body = data[position + 8 : position + 8 + length]
-        if len(body) != length:
-            return None
-        if kind == b"IHDR":
-            # width, height (4 bytes each), bit depth, colour type, compression, filter,
-            # interlace
-            if length != 13 or tuple(body[8:13]) != (8, _PNG_RGB, 0, 0, 0):
-                return None
-        elif kind == b"IDAT":
-            idat.append(body)
-        elif kind in (b"PLTE", b"tRNS"):
-            return None
-        elif kind == b"IEND":
-            break
-        position += 12 + length
-    return b"".join(idat) if idat else None
-
-
-@contextmanager
-def _png_passthrough() -> Iterator[None]:
-    """While the block runs, weasyprint embeds an 8-bit RGB PNG's pixel data as it is.
-
-    weasyprint (``RasterImage._get_png_data``) decodes every PNG and compresses it again at
-    zlib's default level to take its IDAT chunks, about 1.5 s for the report's 29 figures;
-    for the RGB PNGs the figures are (:func:`quadanalysis.figures.style.figure_png`) those
-    chunks are already what the PDF stores, so they are taken from the file. Any other image,
-    or a weasyprint without that method, goes the usual way.
-    """
-    try:
-        from weasyprint.images import RasterImage
-
-        original = RasterImage.__dict__["_get_png_data"]
-        encode = original.__func__
-    except (ImportError, KeyError, AttributeError):
-        yield
-        return
-
-    def pixel_data(pillow_image: Any) -> bytes:
-        source = getattr(pillow_image, "fp", None)
-        if (getattr(pillow_image, "format", None) == "PNG" and pillow_image.mode == "RGB"
-                and hasattr(source, "getvalue")):  # fmt: skip
-            data = png_pixel_data(source.getvalue())
-            if data is not None:
-                return data
-        return encode(pillow_image)
-
-    RasterImage._get_png_data = staticmethod(pixel_data)
-    try:
-        yield
-    finally:
-        RasterImage._get_png_data = original
-
-
-#: A figure's PNG as a data URI in the report HTML (render_html).
-_DATA_PNG = re.compile(r"data:image/png;base64,([A-Za-z0-9+/=]+)")
-
-
-def _figures_by_name(html: str) -> tuple[str, dict[str, bytes]]:
-    """``html`` with each data-URI PNG replaced by a short name, and name → PNG bytes.
-
-    The images are 95 % of the report HTML (4 MB): weasyprint's HTML parser reads them
-    character class by character class, about 0.5 s; by name it reads 180 kB, and the
-    fetcher hands it the bytes. The PDF is the same.
-    """
-    figures: dict[str, bytes] = {}
-    names: dict[str, str] = {}
-
-    def name(match: re.Match) -> str:
-        data = match.group(1)
-        if data not in names:
-            names[data] = f"data:quadanalysis-figure-{len(names)}"
-            figures[names[data]] = base64.b64decode(data)
-        return names[data]
-
-    return _DATA_PNG.sub(name, html), figures
-
-
-def render_pdf(html: str) -> bytes:
-    """Render the report HTML to PDF bytes with weasyprint (no network access).
-
-    Parameters
-    ----------
-    html : str
-        From :func:`render_html`.
-
-    Returns
-    -------
-    bytes
-
-    Raises
-    ------
-    PDFBackendError
-        If weasyprint or the Pango libraries it loads cannot be imported.
-    """
-    weasyprint = _import_weasyprint()
-    options: dict[str, Any] = {}
-    try:
-        from weasyprint.urls import URLFetcher, URLFetcherResponse
-
-        class _Fetcher(URLFetcher):
-            """data: URIs only, and the figures :func:`_figures_by_name` took out."""
-
-            def __init__(self, figures: dict[str, bytes]) -> None:
-                super().__init__(allowed_protocols=("data",))
-                self.figures = figures
-
-            def fetch(self, url: str, headers: Any = None) -> Any:
-                if url in self.figures:
-                    return URLFetcherResponse(
-                        url, body=self.figures[url], headers={"Content-Type": "image/png"}
-                    )
-                return super().fetch(url, headers)
-
-        html, figures = _figures_by_name(html)
-        options["url_fetcher"] = _Fetcher(figures)
-    except (ImportError, TypeError):  # older weasyprint: images are data URIs anyway
-        pass
-    document = weasyprint.HTML(string=html, base_url=None, **options)
-    # fontTools, which subsets the embedded fonts, stamps each subset's `head` table with the
-    # current time unless SOURCE_DATE_EPOCH is set: pin it so two builds are byte-identical.
-    previous = os.environ.get("SOURCE_DATE_EPOCH")
-    os.environ["SOURCE_DATE_EPOCH"] = str(source_date_epoch())
-    try:
-        with _png_passthrough():
-            return document.write_pdf()
-    finally:
-        if previous is None:
-            del os.environ["SOURCE_DATE_EPOCH"]
-        else:
-            os.environ["SOURCE_DATE_EPOCH"] = previous
-
-
 # --------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------
@@ -945,6 +874,59 @@ def _validate_formats(formats: Iterable[str]) -> tuple[str, ...]:
     if bad or not formats:
         raise ValueError(f"formats={formats!r} is invalid: choose one or both of 'html', 'pdf'")
     return formats
+
+
+def _render(
+    collected: Collected, formats: tuple[str, ...], progress: Progress
+) -> tuple[dict[str, Any], dict[str, dict[str, bytes]], str, bytes | None, Exception | None]:
+    """``(results, figures, html, pdf, pdf_error)`` of a build.
+
+    With figures still rendering on the workers and a PDF asked for, the PDF is laid out
+    meanwhile from the HTML as it will be (:meth:`Collected.draft`), then written with the
+    figures once they are done. Should a figure fail to render, or a PNG not have the size
+    it was laid out for, the HTML and the PDF are rendered again from what was finished:
+    the files are those the plain path (:func:`render_html`, :func:`render_pdf`) gives.
+    """
+    draft = collected.draft() if "pdf" in formats else None
+    if draft is not None:
+        draft_results, sizes = draft
+        _call(progress, "render HTML")
+        keys = [k for k, e in draft_results["figures"].items() if e["status"] == "ok"]
+        named = _render_html(draft_results, {key: figure_token(key) for key in keys})
+        _call(progress, "lay out PDF")
+        try:
+            layout = lay_out_pdf(named, sizes)
+        except PDFBackendError as error:
+            results, figures = collected.finish()
+            return results, figures, render_html(results, figures), None, error
+        except StaleLayout:
+            layout = None
+        if layout is not None:
+            _call(progress, "write PDF")
+            try:
+                pdf_bytes = layout.write(collected.png)
+            except (StaleLayout, KeyError):
+                pdf_bytes = None
+            results, figures = collected.finish()
+            if pdf_bytes is not None and results["figures"] == draft_results["figures"]:
+                return (
+                    results,
+                    figures,
+                    fill_figures(named, {k: figures[k]["png"] for k in keys}),
+                    pdf_bytes,
+                    None,
+                )
+    results, figures = collected.finish()
+    _call(progress, "render HTML")
+    html = render_html(results, figures)
+    pdf_bytes, pdf_error = None, None
+    if "pdf" in formats:
+        _call(progress, "render PDF")
+        try:
+            pdf_bytes = render_pdf(html)
+        except PDFBackendError as error:
+            pdf_error = error
+    return results, figures, html, pdf_bytes, pdf_error
 
 
 def build_report(
@@ -997,21 +979,16 @@ def build_report(
     """
     formats = _validate_formats(formats)
     target = OutputDirectory(out_dir)  # checked before any work
-    with target.staging() as stage:  # created now: the probe that the parent is writable
-        results, figures = collect(config, progress)
-        _call(progress, "render HTML")
-        html = render_html(results, figures)
-        pdf_bytes: bytes | None = None
-        pdf_error: PDFBackendError | None = None
-        if "pdf" in formats:
-            _call(progress, "render PDF")
-            try:
-                pdf_bytes = render_pdf(html)
-            except PDFBackendError as error:
-                pdf_error = error
-        _call(progress, "write files")
-        files = report_files(results, figures, html, pdf_bytes, "html" in formats)
-        published = stage.publish(files)
+    try:
+        with target.staging() as stage:  # created now: the probe that the parent is writable
+            collected = collect_pending(config, progress, lay_out="pdf" in formats)
+            results, figures, html, pdf_bytes, pdf_error = _render(collected, formats, progress)
+            _call(progress, "write files")
+            files = report_files(results, figures, html, pdf_bytes, "html" in formats)
+            published = stage.publish(files)
+    except BaseException:
+        _stop_finishing()  # the figures still rendering are not wanted any more
+        raise
     _join_workers()
     if pdf_error is not None:
         raise pdf_error

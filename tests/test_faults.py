@@ -180,14 +180,15 @@ STAND_IN = textwrap.dedent(
     """
     import os, sys, time
 
-    def fake_collect(config, progress=None):
+    def fake_collect(config, progress=None, **options):
         tag = os.environ["TAG"]
         results = {"tag": tag, "summary": {"failed_sections": [], "failed_figures": []}}
         figures = {f"fig{i}": {"svg": f"<svg>{tag}</svg>".encode(), "png": tag.encode()}
                    for i in range(3, 10)}
         if tag == "old":
             figures["extra"] = {"svg": b"<svg>old</svg>", "png": b"old"}
-        return results, figures
+        from quadanalysis import report
+        return report.Collected.done(results, figures)
 
     def busy_study(config, progress=None, *, executor=None, before_robustness=None):
         futures = [executor.submit(time.sleep, 120) for _ in range(2)]
@@ -198,7 +199,7 @@ STAND_IN = textwrap.dedent(
     if __name__ == "__main__":
         from quadanalysis import report
         if sys.argv[1] == "publish":
-            report.collect = fake_collect
+            report.collect_pending = fake_collect
             report.render_html = lambda results, figures: f"<html>{results['tag']}</html>"
             report.render_pdf = lambda html: b"%PDF " + html.encode()
         else:
@@ -713,6 +714,15 @@ def test_invalid_source_date_epoch_is_named(capfd, monkeypatch, tmp_path, value)
     status, err = _run(capfd, "report", "--out", str(tmp_path / "out"))
     assert status == 2 and len(err.splitlines()) == 1
     assert "SOURCE_DATE_EPOCH=" in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("value", ["", "  "])
+def test_blank_source_date_epoch_is_unset(value):
+    # numpy.f2py (imported under scipy by the MPC's settings) fails on a blank value
+    env = {**_env(), "SOURCE_DATE_EPOCH": value}
+    done = cli("simulate", "--controller", "mpc", "--json", env=env)
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    assert json.loads(done.stdout)["controller"] == "mpc"
 
 
 def test_unstable_pid_gains_with_robustness_give_one_line_no_warnings(tmp_path):

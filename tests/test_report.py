@@ -16,7 +16,7 @@ import pytest
 from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
 
 import quadanalysis.provenance as provenance_module
-from quadanalysis import publish, report
+from quadanalysis import publish, report, report_pdf
 from quadanalysis.config import load_config, parse_config
 from quadanalysis.report import (
     FIGURE_MANIFEST,
@@ -64,17 +64,17 @@ def builds(tmp_path_factory):
     """Two complete builds (same inputs) and the computed results of the first."""
     base = tmp_path_factory.mktemp("reports")
     captured = {}
-    original = report.collect
+    original = report.Collected.finish
 
-    def recording_collect(config, progress=None):
-        out = original(config, progress)
+    def recording_finish(self):
+        out = original(self)
         captured.setdefault("out", copy.deepcopy(out))
         return out
 
     steps: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SOURCE_DATE_EPOCH", EPOCH)
-        mp.setattr(report, "collect", recording_collect)
+        mp.setattr(report.Collected, "finish", recording_finish)
         mp.setattr(provenance_module, "_git", fake_git)
         config = _light_config()
         first = build_report(config, base / "a", progress=steps.append)
@@ -88,10 +88,10 @@ def cached_collect(builds, monkeypatch):
     """Make build_report reuse the computed results (fast rebuilds)."""
     monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
 
-    def fake(config, progress=None):
-        return copy.deepcopy(builds["collected"])
+    def fake(config, progress=None, **options):
+        return report.Collected.done(*copy.deepcopy(builds["collected"]))
 
-    monkeypatch.setattr(report, "collect", fake)
+    monkeypatch.setattr(report, "collect_pending", fake)
     return builds["collected"]
 
 
@@ -435,12 +435,84 @@ def test_failed_build_leaves_previous_report(tmp_path, cached_collect, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # staging removed
 
 
+class _StillRendering(report.Collected):
+    """A collection whose figures are still rendering: ``draft`` as it was drawn, then
+    ``finished`` (which may differ: a figure that failed to render)."""
+
+    def __init__(self, drafted, finished):
+        super().__init__()
+        self.drafted, self.finished, self.asked = drafted, finished, []
+
+    def draft(self):
+        results, images = self.drafted
+        sizes = {key: report_pdf.png_size_of(files["png"]) for key, files in images.items()}
+        return copy.deepcopy(results), sizes
+
+    def png(self, key):
+        self.asked.append(key)
+        return self.finished[1][key]["png"]
+
+    def finish(self):
+        return copy.deepcopy(self.finished)
+
+
+def _fake_layout(monkeypatch):
+    """lay_out_pdf recording the HTML it lays out and the PNGs the write takes."""
+    seen = {}
+
+    class Layout:
+        def write(self, pngs):
+            seen["written"] = {k: pngs(k) for k in re.findall(r"pending-([\w.-]+)", seen["html"])}
+            return b"%PDF laid out"
+
+    def lay_out(html, sizes):
+        seen["html"], seen["sizes"] = html, sizes
+        return Layout()
+
+    monkeypatch.setattr(report, "lay_out_pdf", lay_out)
+    monkeypatch.setattr(report, "render_pdf", lambda html: b"%PDF plain " + html[-40:].encode())
+    return seen
+
+
+def test_the_pdf_is_laid_out_while_figures_render_and_the_html_is_the_plain_one(
+    cached_collect, monkeypatch
+):
+    seen = _fake_layout(monkeypatch)
+    results, images = copy.deepcopy(cached_collect)
+    collected = _StillRendering((results, images), (results, images))
+    out = report._render(collected, ("html", "pdf"), None)
+    assert out[2] == report.render_html(results, images)  # the HTML, figures filled in
+    assert out[3] == b"%PDF laid out" and out[4] is None
+    assert set(seen["written"]) == {k for k, e in results["figures"].items() if e["status"] == "ok"}
+    assert all(seen["written"][k] == images[k]["png"] for k in seen["written"])
+    assert "base64" not in seen["html"]  # laid out with placeholders, not the images
+
+
+def test_a_figure_failing_after_the_layout_renders_html_and_pdf_again(cached_collect, monkeypatch):
+    seen = _fake_layout(monkeypatch)
+    results, images = copy.deepcopy(cached_collect)
+    failed = copy.deepcopy(results)
+    failed["figures"]["fig7"].update(status="failed", error="RuntimeError: boom", files={})
+    failed["summary"]["failed_figures"] = ["fig7"]
+    rest = {k: v for k, v in images.items() if k != "fig7"}
+    collected = _StillRendering((results, images), (failed, rest))
+    out = report._render(collected, ("html", "pdf"), None)
+    html = report.render_html(failed, rest)
+    assert out[0] == failed and out[2] == html and "RuntimeError: boom" in html
+    assert out[3] == b"%PDF plain " + html[-40:].encode()  # not the stale layout
+    assert "html" in seen
+
+
 def test_markup_in_config_is_escaped(tmp_path, cached_collect, monkeypatch):
     config = parse_config("# <script>alert('x')</script>\n", path="<script>evil</script>.toml")
     collected = copy.deepcopy(cached_collect)
     collected[0]["provenance"] = provenance_module.provenance(config)
     collected[0]["scenarios"]["step"]["pid"]["error"] = "<img src=x onerror=alert(1)>"
-    monkeypatch.setattr(report, "collect", lambda c, p=None: copy.deepcopy(collected))
+    monkeypatch.setattr(
+        report,
+        "collect_pending",
+        lambda c, p=None, **o: report.Collected.done(*copy.deepcopy(collected)),
+    )
     build_report(config, tmp_path / "out", formats=("html",))
     html = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
     assert "<script" not in html

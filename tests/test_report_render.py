@@ -22,7 +22,7 @@ from quadanalysis.figures.style import (
     new_figure,
     style_context,
 )
-from quadanalysis.report import _png_passthrough, png_pixel_data
+from quadanalysis.report_pdf import _png_passthrough, png_pixel_data
 
 
 def _figure(face: str = "white"):
@@ -305,7 +305,7 @@ def test_shared_rendering_gives_the_bytes_of_one_process_and_svgs_last():
 def test_figures_by_name_takes_the_images_out_of_the_html():
     import base64
 
-    from quadanalysis.report import _figures_by_name
+    from quadanalysis.report_pdf import _figures_by_name
 
     one, two = figure_png(_figure()), b"\x89PNG other"
 

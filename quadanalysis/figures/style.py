@@ -47,6 +47,7 @@ __all__ = [
     "figure_bytes",
     "figure_png",
     "figure_svg",
+    "png_size",
     "save_figure",
 ]
 
@@ -210,6 +211,22 @@ def _png(fig: Figure) -> bytes:
     # no text chunk (PNG_METADATA: no "Software"), the resolution as matplotlib writes it
     image.save(png, format="png", dpi=(PNG_DPI, PNG_DPI), compress_level=PNG_COMPRESSION)
     return png.getvalue()
+
+
+def png_size(fig: Figure) -> tuple[int, int]:
+    """Width and height in pixels of :func:`figure_png`'s PNG of ``fig``, known before it is
+    rendered: the figure's size at :data:`PNG_DPI`, truncated as the Agg canvas truncates it.
+
+    Parameters
+    ----------
+    fig : Figure
+
+    Returns
+    -------
+    (int, int)
+    """
+    width, height = fig.bbox_inches.size * PNG_DPI
+    return int(width), int(height)
 
 
 def figure_png(fig: Figure) -> bytes:

@@ -477,6 +477,10 @@ def _check_environment() -> None:
     """Environment variables any command reads, checked with the config (same exit, same
     line): ``SOURCE_DATE_EPOCH`` (the build date of the report and the PDF)."""
     text = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if not text and "SOURCE_DATE_EPOCH" in os.environ:
+        # blank means unset here; numpy.f2py, which scipy imports, would fail on it
+        # (int("")) with a traceback, so the rest of the process sees it unset
+        del os.environ["SOURCE_DATE_EPOCH"]
     if text and not (text.isdigit() and int(text) <= _MAX_EPOCH):
         raise ConfigError(
             f"environment variable SOURCE_DATE_EPOCH={os.environ['SOURCE_DATE_EPOCH']!r} is "

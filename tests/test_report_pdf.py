@@ -1,0 +1,119 @@
+"""The report's PDF laid out before its figures are rendered (quadanalysis.report_pdf): the
+same bytes as the PDF of the finished HTML, and a layout that does not fit refused."""
+
+from __future__ import annotations
+
+import base64
+import concurrent.futures
+import threading
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from quadanalysis.figures.style import figure_png, new_figure, png_size, style_context
+from quadanalysis.report_pdf import (
+    StaleLayout,
+    figure_token,
+    fill_figures,
+    lay_out_pdf,
+    png_size_of,
+    render_pdf,
+)
+
+pytest.importorskip("weasyprint")
+
+
+def _figure(width: float, height: float, frequency: float = 8.0):
+    with style_context():
+        fig = new_figure(width, height)
+        ax = fig.add_subplot()
+        t = np.linspace(0.0, 2.0, 300)
+        ax.plot(t, np.sin(frequency * t), label="sin")
+        ax.set_xlabel("time t (s)")
+    return fig
+
+
+def _html(keys: list[str], src) -> str:
+    images = "".join(
+        f"<h2>Figure {key}</h2><p>Text about {key}.</p><img style='width:16cm' src='{src(key)}'>"
+        for key in keys
+    )
+    return f"<html><body><h1>A report</h1>{images}<p>The end.</p></body></html>"
+
+
+def _uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+@pytest.fixture(scope="module")
+def figures():
+    """Three figures of different sizes, one shown twice, and their PNGs."""
+    drawn = {"a": _figure(4.0, 2.5), "b": _figure(5.0, 4.0, 3.0), "c": _figure(3.3, 1.7, 1.0)}
+    return {key: (png_size(fig), figure_png(fig)) for key, fig in drawn.items()}
+
+
+def test_a_pdf_laid_out_before_its_figures_is_the_pdf_of_the_finished_html(figures):
+    keys = ["a", "b", "a", "c"]
+    named = _html(keys, figure_token)
+    pngs = {key: png for key, (_, png) in figures.items()}
+    finished = fill_figures(named, pngs)
+    assert finished == _html(keys, lambda key: _uri(pngs[key]))
+    layout = lay_out_pdf(named, {key: size for key, (size, _) in figures.items()})
+    assert layout.write(pngs) == render_pdf(finished)
+
+
+def test_the_figures_can_arrive_while_the_pdf_is_written(figures):
+    # the PNGs come from futures, finished by another thread after the layout
+    named = _html(["b", "c"], figure_token)
+    layout = lay_out_pdf(named, {key: size for key, (size, _) in figures.items()})
+    futures = {key: concurrent.futures.Future() for key in ("b", "c")}
+    threading.Timer(0.05, lambda: [futures[k].set_result(figures[k][1]) for k in futures]).start()
+    pdf = layout.write(lambda key: futures[key].result(timeout=10))
+    finished = fill_figures(named, {key: figures[key][1] for key in ("b", "c")})
+    assert pdf == render_pdf(finished)
+
+
+def test_a_png_of_another_size_than_laid_out_is_refused(figures):
+    named = _html(["a"], figure_token)
+    (width, height), png = figures["a"]
+    layout = lay_out_pdf(named, {"a": (width, height + 1)})
+    with pytest.raises(StaleLayout, match="laid out as"):
+        layout.write({"a": png})
+
+
+def test_a_figure_missing_from_the_layout_or_the_write_is_refused(figures):
+    named = _html(["a", "b"], figure_token)
+    with pytest.raises(StaleLayout, match="figure b has no size"):
+        lay_out_pdf(named, {"a": figures["a"][0]})
+    layout = lay_out_pdf(named, {key: figures[key][0] for key in ("a", "b")})
+    with pytest.raises(StaleLayout, match="no PNG"):
+        layout.write({"a": figures["a"][1]})
+
+
+def test_a_placeholder_never_reaches_a_pdf_rendered_the_plain_way(figures):
+    # render_pdf on an HTML still carrying tokens: weasyprint cannot fetch them (no image),
+    # and no placeholder's white page stands in for a figure
+    named = _html(["a"], figure_token)
+    pdf = render_pdf(named)
+    assert b"quadanalysis-placeholder" not in pdf
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    width=st.floats(1.0, 8.0).map(lambda x: round(x, 3)),
+    height=st.floats(0.8, 9.0).map(lambda x: round(x, 3)),
+)
+def test_png_size_is_known_before_the_figure_is_rendered(width, height):
+    with style_context():
+        fig = new_figure(width, height)
+        fig.add_subplot().plot([0, 1], [0, 1])
+    expected = png_size(fig)
+    assert png_size_of(figure_png(fig)) == expected
+
+
+def test_png_size_of_reads_the_header_only():
+    assert png_size_of(b"not a png") is None
+    png = figure_png(_figure(2.0, 1.0))
+    assert png_size_of(png[:24]) == (300, 150)
