@@ -48,7 +48,7 @@ def osqp_iterations(mpc: MPC, replay: MPCReplay) -> float:
     """
     replay.setup()  # reset() builds a fresh OSQP instance: read that one
     try:
-        handle = mpc._solvers[0]  # noqa: SLF001 - diagnostic only
+        handle = mpc._solver(0)  # noqa: SLF001 - diagnostic only
     except (AttributeError, IndexError):
         return float("nan")
     solver = getattr(handle, "_raw", None) or getattr(handle.osqp, "_solver", handle.osqp)

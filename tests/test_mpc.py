@@ -218,8 +218,8 @@ def test_osqp_equals_closed_form_when_no_constraint_is_active():
 
 def test_public_osqp_api_path_gives_the_same_moves():
     fast, slow = MPC(P), MPC(P)
-    slow._solvers[0]._fast = False  # the documented public update()/solve() path
-    assert fast._solvers[0]._fast
+    slow._solver(0)._fast = False  # the documented public update()/solve() path
+    assert fast._solver(0)._fast
     _, u_fast, st_fast = closed_loop_no_reset(fast, -20.0, 120)
     _, u_slow, st_slow = closed_loop_no_reset(slow, -20.0, 120)
     assert st_fast == st_slow == [STATUS_SOLVED] * 120

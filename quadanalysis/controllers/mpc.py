@@ -646,14 +646,24 @@ class MPC(AltitudeController):
             self._du = np.zeros(batch_size)
             self.solver_failures = np.zeros(batch_size, dtype=int)
             self.solver_inaccurate = np.zeros(batch_size, dtype=int)
-        self._solvers: list[Any] = []
-        self._active: list[tuple | None] = [None] * (1 if batch_size is None else batch_size)
-        if self.solver == "osqp":
+        runs = 1 if batch_size is None else batch_size
+        self._active: list[tuple | None] = [None] * runs
+        # Each run's OSQP instance is set up when it is first needed (:meth:`_solver`): most
+        # runs never need one, the exact active-set check deciding every sample, and a setup
+        # costs ~1.6 ms (a Monte Carlo campaign of the report made 272). A solver set up
+        # then is the one set up here, since nothing was solved in between.
+        self._solvers: list[Any] = [None] * runs if self.solver == "osqp" else []
+
+    def _solver(self, i: int) -> _SolverHandle:
+        """Run ``i``'s OSQP instance, set up (as :meth:`reset` leaves it) on first use."""
+        handle = self._solvers[i]
+        if handle is None:
+            hover = self._hover
             q0 = np.zeros(self.design.Nc)
             lo = self._l0 - hover * self._shift
             hi = self._u0 - hover * self._shift
-            for _ in range(1 if batch_size is None else batch_size):
-                self._solvers.append(_SolverHandle(self._new_solver(q0, lo, hi)))
+            handle = self._solvers[i] = _SolverHandle(self._new_solver(q0, lo, hi))
+        return handle
 
     def set_preview(self, reference: Callable[[np.ndarray], Any] | None) -> None:
         """Give the reference used over the horizon when ``preview=True``.
@@ -795,7 +805,7 @@ class MPC(AltitudeController):
             if x is not None:
                 self._active[i] = active
                 return STATUS_SOLVED, x[0]
-        status, xo, yo = self._solvers[i].solve(
+        status, xo, yo = self._solver(i).solve(
             np.array(q), self._l0 - u_prev * self._shift, self._u0 - u_prev * self._shift
         )
         if status not in (STATUS_SOLVED, STATUS_SOLVED_INACCURATE):
