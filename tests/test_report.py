@@ -203,8 +203,15 @@ def test_scorecard_comes_first(page, html, results):
     shown = " ".join(" ".join(r) for r in [page.text])
     for verdict, count in counts.items():
         assert f"{verdict} {count}" in " ".join(shown.split())
-    assert '<figure id="scorecard">' in html
+    assert '<figure id="figure-scorecard">' in html
     assert "scorecard-numbers" in page.tables
+
+
+def test_every_anchor_is_unique(html):
+    # a figure's id is figure-<key>: a figure key may be a section's or a table's id too
+    ids = re.findall(r'\sid="([^"]+)"', html)
+    assert len(ids) > 50
+    assert sorted({i for i in ids if ids.count(i) > 1}) == []
 
 
 def test_paper_figures_in_order_with_captions(page):

@@ -167,10 +167,10 @@ def test_robustness_figures_placed(collected, html):
     section = _section(html, "robustness")
     keys = [k for k in collected[0]["figures"] if k.startswith("robustness-")]
     for key in keys:
-        assert f'<figure id="{key}">' in section, key
+        assert f'<figure id="figure-{key}">' in section, key
     stability = _section(html, "stability")
     for key in (k for k in collected[0]["figures"] if k.startswith("stability-")):
-        assert stability.count(f'<figure id="{key}">') == 1, key
+        assert stability.count(f'<figure id="figure-{key}">') == 1, key
 
 
 def test_failed_robustness_shown(collected):
