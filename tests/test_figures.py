@@ -173,3 +173,24 @@ def test_png_renders_thrust_visible(step_runs):
     data = figure_bytes(step_figure(step_runs["smc"], 6))["png"]
     image = np.asarray(Image.open(io.BytesIO(data)).convert("L"))
     assert image.shape[0] > 400 and (image < 128).mean() > 0.005
+
+
+def _limits(below: float, above: float) -> dict:
+    return {"within_limits": below == above == 0.0, "time_below_zero": below,
+            "time_above_u1_max": above, "min_u1": -13.66, "max_u1": 54.48, "u1_max": 12.75,
+            "time_negative_rotor_speed_squared": below, "duration": 20.0}  # fmt: skip
+
+
+def test_limits_notes_name_every_run_beyond_the_limits_in_one_sentence():
+    from quadanalysis.figures.paper_figures import limits_note, limits_notes
+
+    runs = [(_limits(0.0, 0.042), "PID"), (_limits(0.0, 0.0), "MPC"), (_limits(9.95, 9.98), "SMC")]
+    note = limits_notes(runs)
+    assert note.count("Beyond physical limits") == 1 and note.count("fixed-pitch") == 1
+    assert note.index("the PID run asks the rotors for more than U1_max") < note.index(
+        "the SMC run asks the rotors for negative thrust (down to −13.7 N) for 9.95 s and more"
+    )
+    assert "MPC" not in note and note.endswith("0 ≤ U1 ≤ U1_max.")
+    assert limits_notes([(_limits(0.0, 0.0), "MPC"), (None, "LQR")]) is None
+    # one run: the sentence it always had
+    assert limits_note(*runs[2]) == limits_notes(runs[2:])

@@ -214,6 +214,15 @@ def test_every_anchor_is_unique(html):
     assert sorted({i for i in ids if ids.count(i) > 1}) == []
 
 
+def test_scorecard_is_one_page_of_the_pdf(pdf_text, results):
+    first = next(i for i, text in enumerate(pdf_text) if "1. Scorecard" in text)
+    page = pdf_text[first]
+    assert "Key numbers" in page and "Fig. S1." in page
+    last = "Sensitivity (section 10)" if results.get("sensitivity") else "Key numbers"
+    assert last in page
+    assert pdf_text[first + 1].startswith("2. Model and corrections")
+
+
 def test_paper_figures_in_order_with_captions(page):
     paper = [c for c in page.captions if re.match(r"Fig\. [3-9]\.", c)]
     assert [c[: len(expected)] for c, expected in zip(paper, PAPER_CAPTIONS, strict=True)] == (
@@ -774,6 +783,19 @@ def test_no_ascii_mathematics_in_prose(html):
             assert ascii_math not in f" {chunk} ", (ascii_math, chunk)
         # a minus sign, not a hyphen, before a number
         assert not re.search(r"(?<![\w.−-])-\d", chunk), chunk
+
+
+def test_no_ascii_mathematics_in_table_cells(html):
+    body = re.sub(r"<(style|code|pre|details)\b.*?</\1>", " ", html, flags=re.S)
+    cells = [" ".join(_reader_text(c).split())
+             for c in re.findall(r"<t[dh]\b[^>]*>(.*?)</t[dh]>", body, flags=re.S)]  # fmt: skip
+    assert len(cells) > 500
+    for cell in cells:
+        for ascii_math in ("<=", ">=", "!=", "->", "V'", "^2", "^3", " deg", "-eta"):
+            assert ascii_math not in f" {cell} ", (ascii_math, cell)
+        assert not re.search(r"(?<![\w.−-])-\d", cell), cell
+        # Greek letters as letters, not spelled out (identifiers such as phi0 aside)
+        assert not re.search(r"\b(phi|theta|psi|alpha|Omega|omega|eta)\b", cell), cell
 
 
 def test_explanations_computed_in_the_run(results):

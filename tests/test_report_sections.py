@@ -263,7 +263,7 @@ def test_kinematics_comparison_table(collected):
     controllers = [c for c in collected[0]["controllers"] if c in kinematics]
     assert len(rows) == len(controllers) * len(kinematics["tilts_deg"])
     entry = kinematics["pid"]["tilt 10 deg"]
-    pid_row = _row(tables, "crosscheck-kinematics", "PID, tilt 10 deg")
+    pid_row = _row(tables, "crosscheck-kinematics", "PID, tilt 10°")  # the key is "tilt 10 deg"
     assert pid_row[1] == format_number(entry["paper"]["altitude_loss"])
     assert pid_row[2] == format_number(entry["exact"]["altitude_loss"])
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import control
 import numpy as np
@@ -286,6 +287,15 @@ def test_nyquist_and_pole_zero_figures(analyses):
     (mpc_poles,) = _by_gid(fig, "poles-mpc")
     radius = np.max(np.hypot(mpc_poles.get_xdata(), mpc_poles.get_ydata()))
     assert radius == pytest.approx(analyses.mpc.loop.spectral_radius)
+
+
+@pytest.mark.parametrize("draw", ["bode_figure", "nyquist_figure"])
+def test_figure_texts_write_negative_numbers_with_a_minus_sign(analyses, draw):
+    fig = getattr(figures, draw)(analyses.pid)
+    texts = [t.get_text() for t in fig.findobj(lambda a: hasattr(a, "get_text"))]
+    texts += [line.get_label() for ax in fig.axes for line in ax.get_lines()]
+    assert any("\u2212" in text for text in texts)  # the negative margins are there
+    assert not [text for text in texts if re.search(r"(?<![\w.])-\d", text)]
 
 
 def test_lyapunov_figures(analyses):

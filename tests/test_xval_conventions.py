@@ -145,7 +145,7 @@ def test_params_from_quad_params_refuses_other_layouts():
 
 def test_conventions_are_plain_rows():
     rows = xval.conventions()
-    assert {"world frame", "body frame", "attitude", "spin directions", "Omega_r sign"} <= {
+    assert {"world frame", "body frame", "attitude", "spin directions", "Ω_r sign"} <= {
         row["quantity"] for row in rows
     }
     assert all(set(row) == {"quantity", "ours", "rotorpy"} for row in rows)

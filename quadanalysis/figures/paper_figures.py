@@ -20,7 +20,7 @@ that says so for the caption. The series drawn are those of
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -111,6 +111,37 @@ def limits_note(limits: Mapping[str, Any] | None, label: str) -> str | None:
     label : str
         The run as printed ("SMC").
     """
+    return limits_notes([(limits, label)])
+
+
+def limits_notes(runs: Iterable[tuple[Mapping[str, Any] | None, str]]) -> str | None:
+    """One caption sentence for the runs of a figure that leave 0 ≤ U1 ≤ U1_max.
+
+    Parameters
+    ----------
+    runs : iterable of (limits, label)
+        Each run's :func:`quadanalysis.physical_limits.physical_limits` and its name as
+        printed, in the figure's order.
+
+    Returns
+    -------
+    str or None
+        "Beyond physical limits: the PID run asks …; the SMC run asks …; fixed-pitch rotors
+        give 0 ≤ U1 ≤ U1_max.", or None when every run stays within the limits.
+    """
+    clauses = [_asks(limits, label) for limits, label in runs]
+    clauses = [clause for clause in clauses if clause]
+    if not clauses:
+        return None
+    return (
+        "Beyond physical limits: "
+        + "; ".join(clauses)
+        + "; fixed-pitch rotors give 0 ≤ U1 ≤ U1_max."
+    )
+
+
+def _asks(limits: Mapping[str, Any] | None, label: str) -> str | None:
+    """ "the SMC run asks the rotors for … of its 20 s", or None within the limits."""
     if not limits or limits.get("within_limits", True):
         return None
     pieces = []
@@ -129,10 +160,9 @@ def limits_note(limits: Mapping[str, Any] | None, label: str) -> str | None:
     if negative > 0.0 and not limits["time_below_zero"] > 0.0:
         pieces.append(f"a negative squared rotor speed for {prose_number(negative)} s")
     return (
-        f"Beyond physical limits: the {label} run asks the rotors for "
+        f"the {label} run asks the rotors for "
         + " and ".join(pieces)
-        + f" of its {prose_number(limits['duration'])} s; fixed-pitch rotors give "
-        "0 ≤ U1 ≤ U1_max."
+        + f" of its {prose_number(limits['duration'])} s"
     )
 
 
@@ -556,7 +586,9 @@ def scorecard_figure(
         Two axes side by side, altitude h against time with the reference.
     """
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 2.45)
+        # short enough that the scorecard (claims, this figure, the key numbers and the
+        # robustness and sensitivity lines) fits its one page of the PDF
+        fig = new_figure(FIGURE_WIDTH, 2.0)
         axes = fig.subplots(1, 2)
         for ax, runs, view, what in (
             (axes[0], step_runs, step_view, "(a) 1 m step"),
@@ -577,6 +609,7 @@ def scorecard_figure(
             _fit_y(ax, view)
             ax.set_title(f"{what}, t = {view[0]:g}–{view[1]:g} s")
             ax.set_xlabel(TIME_LABEL)
-        axes[0].set_ylabel(ALTITUDE_LABEL)
+        # the full label (h = −z, up) is longer than these short axes; Fig. 3 defines h
+        axes[0].set_ylabel("altitude h (m)")
         figure_legend(fig, ncols=4)
     return fig

@@ -53,6 +53,11 @@ _MPC = REGISTRY["mpc"].colour
 _SMC = REGISTRY["smc"].colour
 
 
+def _minus(number: str) -> str:
+    """A formatted number with the typographic minus sign (as on the axes), not a hyphen."""
+    return number.replace("-", "\u2212")
+
+
 def _axis_lines(ax: Axes) -> None:
     ax.axhline(0.0, color="0.5", linewidth=0.8)
     ax.axvline(0.0, color="0.5", linewidth=0.8)
@@ -195,7 +200,7 @@ def bode_figure(pid: PIDStability, title: str | None = None) -> Figure:
                 [0.0, -db],
                 color=_LIMIT,
                 linewidth=2.5,
-                label=f"{side} gain margin {db:+.1f} dB at {w:.3g} rad/s",
+                label=f"{side} gain margin {_minus(f'{db:+.1f}')} dB at {w:.3g} rad/s",
             )
             gm.set_gid(f"gain-margin-{side}")
         if m.gain_margin_upper_db is None and m.stable:
@@ -250,7 +255,7 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
                     marker="D",
                     color=_LIMIT,
                     linestyle="none",
-                    label=f"−1/k_low = {crossing:.3g} (lower gain margin)",
+                    label=f"−1/k_low = {_minus(f'{crossing:.3g}')} (lower gain margin)",
                 )
                 gm.set_gid("gain-margin-lower")
             ax.set_xlabel("Re L")

@@ -341,11 +341,11 @@ def _group(key: str, what: str, draw: Callable, evidence: object, planned: list)
 def _overlay(study: Study, spec: FigureSpec) -> PlannedFigure:
     group = {name: run.result for name, run in study.runs[spec.scenario].items()}
     notes = [n for n in (pf.chatter_note(r) for r in group.values() if r) if n]
-    notes += [
-        n
+    limits = pf.limits_notes(
+        (run.record.physical_limits, REGISTRY[name].label)
         for name, run in study.runs[spec.scenario].items()
-        if (n := pf.limits_note(run.record.physical_limits, REGISTRY[name].label))
-    ]
+    )
+    notes += [limits] if limits else []
     scenario = SCENARIOS[spec.scenario]
     view = None
     if scenario.kind == "step":

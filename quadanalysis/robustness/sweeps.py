@@ -55,7 +55,7 @@ __all__ = [
 
 #: Sweep name → (Draws field, label, unit, settings key of the range).
 SWEEPS: dict[str, tuple[str, str, str, str]] = {
-    "mass": ("mass_factor", "mass deviation m'/m - 1", "", "mass_sweep"),
+    "mass": ("mass_factor", "mass deviation m′/m − 1", "", "mass_sweep"),
     "disturbance": ("force", "constant vertical force (down)", "N", "disturbance_sweep"),
     "motor_lag": ("motor_lag", "motor time constant", "s", "motor_lag_sweep"),
     "noise": ("noise_scale", "noise scale (x noise_z, noise_z_dot)", "", "noise_sweep"),
