@@ -216,12 +216,53 @@ def first_calls() -> list[Row]:
             SECTION,
             "quadanalysis simulate --controller pid --json, JIT on / off",
             ratio_stats(on, off),
-            ("<=", 1.0),
-            note=f"on {on.median:.2f} s, off {off.median:.2f} s (warm cache); "
-            "numba's import is most of the difference",
+            note=f"on {on.median:.2f} s, off {off.median:.2f} s (warm cache): the same engine "
+            "both ways, since the command's one run takes the Python engine (importing numba "
+            "would cost more than the run)",
         )
     )
+    rows.append(cli_against_baseline())
     return rows
+
+
+#: The last commit before the speed issue's work began: "no slower than today" is measured
+#: against the command as it was then, side by side.
+BASELINE_COMMIT = "642b64b"
+
+_CLI = ["simulate", "--controller", "pid", "--json"]
+
+
+def cli_against_baseline(repeats: int = 7) -> Row:
+    """``quadanalysis simulate --controller pid --json``, whole process, this tree against
+    :data:`BASELINE_COMMIT` (extracted with ``git archive``, run by the same interpreter
+    through ``PYTHONPATH``), interleaved; the ratio of the medians (≤ 1: no slower)."""
+    name = (
+        f"quadanalysis simulate --controller pid --json, now / before the issue ({BASELINE_COMMIT})"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with tempfile.TemporaryDirectory(prefix="qa-baseline-") as tmp:
+        archive = subprocess.run(["git", "-C", root, "archive", BASELINE_COMMIT],
+                                 capture_output=True, check=False)  # fmt: skip
+        if archive.returncode != 0:
+            return Row(SECTION, name, None, status="n/a", note="git or the commit is missing")
+        import io
+        import tarfile
+
+        with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+            tar.extractall(tmp, filter="data")
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        baseline_env = {**env, "PYTHONPATH": tmp}
+        times: dict[str, list[float]] = {"now": [], "before": []}
+        with tempfile.TemporaryDirectory(prefix="qa-cwd-") as cwd:  # no tree on the path
+            for _ in range(repeats):
+                for which, environment in (("now", env), ("before", baseline_env)):
+                    start = time.perf_counter()
+                    subprocess.run([sys.executable, "-m", "quadanalysis", *_CLI], cwd=cwd,
+                                   env=environment, capture_output=True, check=True)  # fmt: skip
+                    times[which].append(time.perf_counter() - start)
+    now, before = Stats.of(times["now"], "s"), Stats.of(times["before"], "s")
+    return Row(SECTION, name, ratio_stats(now, before), ("<=", 1.0),
+               note=f"now {now.median:.3f} s, before {before.median:.3f} s")  # fmt: skip
 
 
 _BATCH = r"""

@@ -13,7 +13,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadanalysis.controllers.base import ControllerConfigError
-from quadanalysis.controllers.lqr import LQR, augmented_hover_model, lqr_stability
+from quadanalysis.controllers.lqr import (
+    LQR,
+    augmented_hover_model,
+    lqr_stability,
+    riccati_doubling,
+)
 from quadanalysis.metrics import step_metrics
 from quadanalysis.params import QuadParams
 from quadanalysis.references import Sinusoid, Step
@@ -98,6 +103,41 @@ def test_gain_equals_python_control_s_dlqr(weights: dict) -> None:
     K, P, _ = control.dlqr(A, B, Q, np.array([[weights["r"]]]))
     np.testing.assert_allclose(controller.K, K, rtol=1e-9)
     np.testing.assert_allclose(controller.P, P, rtol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    mass=st.floats(0.3, 3.0),
+    dt=st.sampled_from([5e-4, 1e-3, 0.005, 0.01, 0.05, 0.1]),
+    q_z=st.floats(1e-2, 1e3),
+    q_z_dot=st.floats(0.0, 1e2),
+    q_integral=st.floats(1e-3, 1e3),
+    r=st.floats(1e-2, 1e2),
+)
+def test_riccati_doubling_is_scipys_stabilizing_solution(mass, dt, q_z, q_z_dot, q_integral, r):
+    A, B = _reference_model(mass, dt)
+    Q, R = np.diag([q_z, q_z_dot, q_integral]), np.array([[r]])
+    P = riccati_doubling(A, B, Q, R)
+    assert P is not None  # converges on the hover model over this whole range
+    reference = scipy.linalg.solve_discrete_are(A, B, Q, R)
+
+    def residual(X):
+        g = A.T @ X @ B
+        return np.max(np.abs(A.T @ X @ A - X - g @ np.linalg.solve(R + B.T @ X @ B, g.T) + Q))
+
+    # the same solution to the equation's conditioning (at dt = 5e-4 and a small q_integral
+    # scipy's is the less accurate one: its residual is up to 300x the doubling's)
+    np.testing.assert_allclose(P, reference, rtol=1e-7)
+    assert residual(P) <= max(10.0 * residual(reference), 1e-12 * np.max(np.abs(P)))
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    assert np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1.0
+
+
+def test_riccati_doubling_gives_up_without_a_stabilizing_solution():
+    # an unstable mode that the input cannot reach: no stabilizing solution exists
+    A = np.diag([2.0, 0.5])
+    B = np.array([[0.0], [1.0]])
+    assert riccati_doubling(A, B, np.eye(2), np.eye(1)) is None
 
 
 def test_default_gain_and_poles_are_the_documented_ones() -> None:

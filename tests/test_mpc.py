@@ -738,3 +738,25 @@ def test_an_inaccurate_osqp_answer_is_counted_not_hidden(monkeypatch):
     summary = simulate(MPC(P), Step(final=-20.0), 0.2).summary()
     # 0.2 s at 50 ms: the samples at 0, 50, 100 and 150 ms, all with the bound active.
     assert summary["solver_inaccurate"] == 4 and summary["solver_failures"] == 0
+
+
+def test_status_codes_are_osqps():
+    # written out in mpc.py so that building an MPC does not import osqp
+    from osqp import SolverStatus
+
+    from quadanalysis.controllers.mpc import STATUS_UNSOLVED
+
+    assert STATUS_SOLVED == int(SolverStatus.OSQP_SOLVED)
+    assert STATUS_SOLVED_INACCURATE == int(SolverStatus.OSQP_SOLVED_INACCURATE)
+    assert STATUS_UNSOLVED == int(SolverStatus.OSQP_UNSOLVED)
+
+
+def test_building_an_mpc_does_not_import_osqp():
+    import subprocess
+    import sys
+
+    code = ("import sys; from quadanalysis.controllers.mpc import MPC; "
+            "from quadanalysis.params import QuadParams; MPC(QuadParams()); "
+            "print('osqp' in sys.modules)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

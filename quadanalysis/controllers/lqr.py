@@ -238,6 +238,62 @@ class LQR(AltitudeController):
         }
 
 
+def riccati_doubling(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, max_iterations: int = 64
+) -> np.ndarray | None:
+    """The stabilizing solution P of the discrete algebraic Riccati equation
+    AᵀPA − P − AᵀPB (R + BᵀPB)⁻¹ BᵀPA + Q = 0, by the structure-preserving doubling algorithm.
+
+    With A₀ = A, G₀ = B R⁻¹ Bᵀ, H₀ = Q and W = I + Gₖ Hₖ::
+
+        Aₖ₊₁ = Aₖ W⁻¹ Aₖ,   Gₖ₊₁ = Gₖ + Aₖ W⁻¹ Gₖ Aₖᵀ,   Hₖ₊₁ = Hₖ + Aₖᵀ Hₖ W⁻¹ Aₖ
+
+    Hₖ converges to P quadratically, the error shrinking as ρ^(2^k) with ρ the closed loop's
+    spectral radius (Chu, Fan, Lin and Wang 2004, "Structure-preserving algorithms for
+    periodic discrete-time algebraic Riccati equations"; Lin and Xu 2006). numpy only.
+
+    Parameters
+    ----------
+    A : ndarray (n, n)
+    B : ndarray (n, m)
+    Q : ndarray (n, n), symmetric positive semi-definite
+    R : ndarray (m, m), symmetric positive definite
+
+    Returns
+    -------
+    ndarray (n, n) or None
+        P, symmetric; None if the iteration does not converge within ``max_iterations`` or
+        the result does not solve the equation to a relative residual of 1e-10 (the caller
+        then uses another solver).
+    """
+    n = A.shape[0]
+    identity = np.eye(n)
+    a = np.array(A, dtype=float)
+    g = B @ np.linalg.solve(R, B.T)
+    h = np.array(Q, dtype=float)
+    g, h = 0.5 * (g + g.T), 0.5 * (h + h.T)
+    for _ in range(max_iterations):
+        w = identity + g @ h
+        w_a = np.linalg.solve(w, a)
+        w_g = np.linalg.solve(w, g)
+        h_next = h + a.T @ h @ w_a
+        g = g + a @ w_g @ a.T
+        a = a @ w_a
+        g, h_next = 0.5 * (g + g.T), 0.5 * (h_next + h_next.T)
+        done = np.max(np.abs(h_next - h)) <= 1e-15 * np.max(np.abs(h_next))
+        h = h_next
+        if not np.all(np.isfinite(h)):
+            return None
+        if done:
+            break
+    else:
+        return None
+    gain_part = A.T @ h @ B
+    residual = A.T @ h @ A - h - gain_part @ np.linalg.solve(R + B.T @ h @ B, gain_part.T) + Q
+    scale = max(np.max(np.abs(h)), np.max(np.abs(Q)), 1e-300)
+    return h if np.max(np.abs(residual)) <= 1e-10 * scale else None
+
+
 def _dlqr(
     A: np.ndarray, B: np.ndarray, Q: np.ndarray, r: float, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -247,13 +303,16 @@ def _dlqr(
         # extreme weights make the solver warn before it fails; the failure is reported below
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            # scipy's Riccati solver and the gain formula, as control.dlqr computes them
-            # without slycot (a test holds the two equal): validating the [lqr] settings,
-            # which every command does, must not import python-control (~1.5 s)
-            import scipy.linalg
-
+            # the stabilizing Riccati solution and control.dlqr's gain formula (tests hold
+            # both equal to control.dlqr and scipy): validating the [lqr] settings, which
+            # every command does, imports neither python-control (~1.5 s) nor scipy.linalg
+            # (~0.2 s); scipy's solver only where the doubling below does not converge
             R = np.array([[r]])
-            P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+            P = riccati_doubling(A, B, Q, R)
+            if P is None:
+                import scipy.linalg
+
+                P = scipy.linalg.solve_discrete_are(A, B, Q, R)
             K = np.linalg.solve(B.T @ P @ B + R, B.T @ P @ A)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
         raise ControllerConfigError(

@@ -87,14 +87,11 @@ __all__ = [
     "paper_condition_number",
 ]
 
-try:  # status codes of OSQP 1.x (osqp.SolverStatus); constants if osqp is missing
-    from osqp import SolverStatus as _SolverStatus
-
-    STATUS_SOLVED = int(_SolverStatus.OSQP_SOLVED)
-    STATUS_SOLVED_INACCURATE = int(_SolverStatus.OSQP_SOLVED_INACCURATE)
-    STATUS_UNSOLVED = int(_SolverStatus.OSQP_UNSOLVED)
-except ImportError:  # pragma: no cover - osqp is a dependency
-    STATUS_SOLVED, STATUS_SOLVED_INACCURATE, STATUS_UNSOLVED = 1, 2, 11
+#: Status codes of OSQP 1.x (``osqp.SolverStatus``: OSQP_SOLVED, OSQP_SOLVED_INACCURATE,
+#: OSQP_UNSOLVED), written out rather than imported: importing osqp (and the scipy.sparse
+#: and jinja2 it imports) took ~0.15 s of every command that validates the settings, which
+#: build this module's MPC whether or not it runs. A test holds them equal to osqp's.
+STATUS_SOLVED, STATUS_SOLVED_INACCURATE, STATUS_UNSOLVED = 1, 2, 11
 
 #: OSQP settings used unless overridden by ``MPC(osqp_settings=...)``; see the module notes for
 #: why polishing is off and the tolerances are 1e-8.
