@@ -14,17 +14,45 @@ strictly convex QP's optimum differs from ΔU*, so a constraint is active at it.
 cvxpy solves the *same* condensed QP (½ΔUᵀ(2H)ΔU + qᵀΔU, l ≤ AΔU ≤ u, q, l, u Parameters, so
 the problem is canonicalised once and re-solved), warm-started, with OSQP at the same
 tolerances and with Clarabel at its defaults; its first move is checked against ours.
+
+How a call is timed (:func:`measure_replays`, the same procedure for every row). A simulation
+calls the controller once per sample, sample after sample, with the law's code and data
+still in cache from the previous sample. Until this measurement the bench timed one 20-call
+window right after a ``gc.collect()`` (``bench.common.measure_group``): the collection walks
+every object of the process and evicts the caches, so the window's first calls ran cold and
+their ~50 µs of misses were spread over only 20 calls. That measured the harness, not the
+step. On the 2-core AMD host (load average ~3.8, interleaved, 30 repeats) the inactive step
+was 5.46 µs that way, 2.92 µs with the same window timed without the ``gc.collect()``, and
+1.87 µs as consecutive calls, warm; the closed form 3.22, 1.10 and 0.68 µs. The timer was not
+the issue: ``perf_counter`` costs 80 ns per read here, 4 ns per call of a 20-call window.
+Inside a real 20 s simulation of the 1 m step, each call wrapped in a timer (a Python wrapper
+that itself adds ~0.2-0.3 µs), the median call took 2.3-2.6 µs and the closed form 1.1-1.2 µs:
+consecutive warm calls are what a user gets, not a window after a collection.
+
+So each measurement is now ``passes`` passes over the window: before each pass ``setup()``
+(untimed) puts the controller back in the state the recorded run had at the window's start
+(reset and replay of the samples before it), then the window's calls are timed back to back,
+as the engine makes them. The measurement is the summed time of the passes divided by the
+calls made (per-call mean of 1000 calls for ours); rows report the median over repeats and
+its min–max. ``gc.collect()`` runs once per measurement, before its first pass, so a
+collection does not fall in one measurement and not in another; the garbage collector stays
+enabled as in a run. The functions are interleaved (repeat i measures each in turn), so
+the per-repeat ratios stay paired. cvxpy and do-mpc take 0.1-10 ms per call, where the caches
+are irrelevant, so they make fewer passes (the same procedure, fewer repetitions of it).
 """
 
 from __future__ import annotations
 
+import gc
 import math
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from bench.common import Row, Section, measure_group, ratio_stats
+from bench.common import Row, Section, Stats, ratio_stats
 from quadanalysis.controllers.mpc import MPC, OSQP_DEFAULT_SETTINGS
 from quadanalysis.params import QuadParams
 from quadanalysis.references import Step
@@ -38,6 +66,11 @@ ACTIVE_STEP = -20.0
 INACTIVE_STEP = -1.0
 #: Samples per measured window.
 WINDOW = 20
+#: Passes over the window per measurement of our controller: 50 x 20 = 1000 consecutive calls,
+#: more than the 400 samples of a 20 s run.
+PASSES = 50
+#: Passes for the cvxpy rows (0.1-1 ms per call: a few passes already take tens of ms).
+SLOW_PASSES = 2
 
 
 @dataclass
@@ -118,6 +151,65 @@ def window(mask: np.ndarray, length: int = WINDOW, start: int = 1) -> slice:
             k = end
         k += 1
     raise ValueError(f"no {length} consecutive samples with the condition")
+
+
+def measure_replays(
+    fns: Mapping[str, Any],
+    *,
+    repeats: int,
+    warmup: int = 1,
+    passes: Mapping[str, int] | int = PASSES,
+    clock: Callable[[], float] = time.perf_counter,
+) -> dict[str, Stats]:
+    """Per-call time of each replay, µs: consecutive calls with warm caches, interleaved.
+
+    Parameters
+    ----------
+    fns : mapping of str to replay
+        Each replay is called as ``fn()`` (one pass over its window, ``len(fn)`` controller
+        calls) and may have ``setup()``, which brings the controller to the window's start.
+    repeats : int
+        Measurements per replay (>= 1); repeat i measures every replay once, in turn.
+    warmup : int, optional
+        Untimed repeats before the measured ones (>= 0).
+    passes : int or mapping of str to int, optional
+        Passes over the window per measurement (>= 1), for all replays or per name.
+    clock : callable, optional
+        Time source in seconds (a fake one in the tests).
+
+    Returns
+    -------
+    dict of str to Stats
+        Per name, the measurements in µs per call: the summed time of the passes (each
+        pass timed alone, its ``setup()`` outside the timing) over passes x ``len(fn)``.
+    """
+    if repeats < 1 or warmup < 0:
+        raise ValueError(f"repeats={repeats!r} must be >= 1 and warmup={warmup!r} >= 0")
+    counts = {name: passes if isinstance(passes, int) else passes.get(name, PASSES) for name in fns}
+    if min(counts.values(), default=1) < 1:
+        raise ValueError(f"passes={passes!r} must be >= 1")
+
+    def one(name: str) -> float:
+        fn = fns[name]
+        setup = getattr(fn, "setup", None)
+        gc.collect()  # once per measurement, not before each pass (module docstring)
+        total = 0.0
+        for _ in range(counts[name]):
+            if setup is not None:
+                setup()
+            start = clock()
+            fn()
+            total += clock() - start
+        return total / (counts[name] * len(fn)) * 1e6
+
+    for _ in range(warmup):
+        for name in fns:
+            one(name)
+    values: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name in fns:
+            values[name].append(one(name))
+    return {name: Stats.of(v, "µs") for name, v in values.items()}
 
 
 class MPCReplay:
@@ -334,11 +426,8 @@ def run(quick: bool = False) -> Section:
     solvers = cvxpy_solvers()
     for name in solvers:
         fns[f"cvxpy_{name.lower()}"] = CvxpyReplay(CvxpyMPC(mpc, name), active_trace, active_span)
-    setups = {k: getattr(f, "setup", None) for k, f in fns.items()}
-    per = {k: float(len(f)) for k, f in fns.items()}
-    stats = measure_group(
-        fns, repeats=repeats, warmup=2, setups=setups, per=per, scale=1e6, unit="µs"
-    )
+    passes = {k: SLOW_PASSES if k.startswith("cvxpy_") else PASSES for k in fns}
+    stats = measure_replays(fns, repeats=repeats, warmup=2, passes=passes)
     # the measured calls did what they should: same moves as the recorded run
     ours = np.array(fns["osqp_active"].out)
     agreement = {
@@ -419,14 +508,8 @@ def run(quick: bool = False) -> Section:
             "osqp_active": MPCReplay(mpc, active_trace, active_span),
             "do_mpc": DoMPCReplay(mpc, active_trace, active_span),
         }
-        paired = measure_group(
-            pair,
-            repeats=5 if quick else 10,
-            warmup=1,
-            setups={"osqp_active": pair["osqp_active"].setup},
-            per={k: float(len(f)) for k, f in pair.items()},
-            scale=1e6,
-            unit="µs",
+        paired = measure_replays(
+            pair, repeats=5 if quick else 10, warmup=1, passes={"osqp_active": PASSES, "do_mpc": 1}
         )
         rows.append(
             Row(
@@ -463,6 +546,12 @@ def run(quick: bool = False) -> Section:
             "condition_number": mpc.condition_number,
         },
         "osqp_settings": mpc.osqp_settings,
+        "timing": {
+            "method": "per-call mean of consecutive calls, passes x window, warm; "
+            "gc.collect() once per measurement",
+            "window": WINDOW,
+            "passes": passes,
+        },
         "active_window": [active_span.start, active_span.stop],
         "active_fraction_in_window": float(active_trace.active[active_span].mean()),
         "inactive_window": [inactive_span.start, inactive_span.stop],

@@ -205,6 +205,69 @@ def test_window_finds_consecutive_runs():
         bench_mpc.window(mask, 5)
 
 
+class _FakeClock:
+    """A time source that only moves when a fake replay says so, s."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+class _FakeReplay:
+    """A window of ``calls`` calls taking ``per_call`` s each; ``setup`` takes 1 s."""
+
+    def __init__(self, name, clock, log, per_call, calls=4, with_setup=True):
+        self.name, self.clock, self.log = name, clock, log
+        self.per_call, self.calls = per_call, calls
+        self.ready = not with_setup
+        self.setups = 0
+        if with_setup:
+            self.setup = self._setup
+
+    def _setup(self):
+        self.setups += 1
+        self.ready = True
+        self.clock.now += 1.0  # far slower than the calls: it must not be timed
+
+    def __call__(self):
+        assert self.ready, "a pass ran without its setup()"
+        self.ready = not hasattr(self, "setup")
+        self.log.append(self.name)
+        self.clock.now += self.per_call * self.calls
+
+    def __len__(self):
+        return self.calls
+
+
+def test_measure_replays_times_consecutive_passes_per_call_without_setup():
+    clock, log = _FakeClock(), []
+    fast = _FakeReplay("fast", clock, log, 2e-6)
+    slow = _FakeReplay("slow", clock, log, 5e-4, calls=3, with_setup=False)
+    stats = bench_mpc.measure_replays(
+        {"fast": fast, "slow": slow},
+        repeats=3,
+        warmup=1,
+        passes={"fast": 5, "slow": 2},
+        clock=clock,
+    )
+    # interleaved: every repeat (the warm-up one too) runs all passes of each, in turn
+    assert log == (["fast"] * 5 + ["slow"] * 2) * 4
+    assert fast.setups == 20  # one before every pass
+    assert stats["fast"].unit == "µs" and stats["fast"].n == 3
+    assert stats["fast"].values == pytest.approx((2.0, 2.0, 2.0))
+    assert stats["slow"].values == pytest.approx((500.0, 500.0, 500.0))
+
+
+def test_measure_replays_rejects_bad_counts():
+    replay = _FakeReplay("a", _FakeClock(), [], 1e-6)
+    with pytest.raises(ValueError):
+        bench_mpc.measure_replays({"a": replay}, repeats=1, passes=0)
+    with pytest.raises(ValueError):
+        bench_mpc.measure_replays({"a": replay}, repeats=0)
+
+
 @pytest.mark.parametrize("solver", ["OSQP", "CLARABEL"])
 def test_cvxpy_solves_the_same_qp(mpc_traces, solver):
     pytest.importorskip("cvxpy")
