@@ -738,3 +738,118 @@ def test_an_inaccurate_osqp_answer_is_counted_not_hidden(monkeypatch):
     summary = simulate(MPC(P), Step(final=-20.0), 0.2).summary()
     # 0.2 s at 50 ms: the samples at 0, 50, 100 and 150 ms, all with the bound active.
     assert summary["solver_inaccurate"] == 4 and summary["solver_failures"] == 0
+
+
+# ----------------------------------------------------------------------------- the screen
+def _unconstrained_feasibility(ctrl: MPC, draw, thrust: bool, du_max):
+    """(feasible, distance to the nearest bound in N) of the unconstrained optimum, from the
+    lstsq reference (simulated F, Φ), not from the module's gains."""
+    z_d, dz, dzd, z, up = draw
+    a = ctrl.alpha
+    F, Phi = prediction_by_simulation(0.05, ctrl.Np, ctrl.Nc, a)
+    rs = z_d * a ** -np.arange(1.0, ctrl.Np + 1)
+    moves = first_move_lstsq(F, Phi, ctrl.r_w, rs, np.array([dz, dzd, z]))
+    moves = moves * a ** np.arange(ctrl.Nc)  # real moves Δu(k+j) = α^j Δû(k+j)
+    slack = []
+    if thrust:
+        u = up + np.cumsum(moves)
+        slack += [*u, *(P.U1_max - u)]
+    if du_max is not None:
+        slack += [*(du_max - moves), *(du_max + moves)]
+    margin = min(slack)
+    return margin >= 0.0, abs(margin)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"alpha": 1.05},
+        {"du_max": 0.4},
+        {"Nc": 1},
+        {"Nc": 5, "du_max": 1.0},
+        {"constrain_thrust": False, "du_max": 0.3},
+    ],
+)
+def test_screen_accepts_exactly_the_feasible_unconstrained_optima(kwargs):
+    # The screen is the hot path: it must return the closed form's move exactly when the
+    # unconstrained optimum satisfies every constraint (then it is the QP's optimum), and
+    # hand every other sample to the QP; the batch's mask must decide as it does.
+    ctrl = MPC(P, **kwargs)
+    thrust, du_max = kwargs.get("constrain_thrust", True), kwargs.get("du_max")
+    rng, n = np.random.default_rng(13), 1000
+    z_d = rng.uniform(-3.0, 1.0, n)  # m
+    size = 10.0 ** rng.uniform(-2.0, 1.0, n)  # small and large errors, both bound kinds
+    draws = np.column_stack(
+        [
+            z_d,
+            size * rng.normal(0.0, 0.002, n),  # Δz, m
+            size * rng.normal(0.0, 0.02, n),  # Δż, m/s
+            z_d + size * rng.normal(0.0, 0.2, n),  # z, m
+            P.U1_max * rng.beta(0.5, 0.5, n),  # U1_prev, N, often near a bound
+        ]
+    )
+    k0, k1, k2 = (float(v) for v in ctrl.K_mpc)
+    decided = []
+    counts = {True: 0, False: 0}
+    for draw in draws.tolist():
+        z_d, dz, dzd, z, up = draw
+        got = ctrl._qp.screen(*draw)
+        decided.append(got is not None)
+        feasible, distance = _unconstrained_feasibility(ctrl, draw, thrust, du_max)
+        if distance < 1e-6:  # on a bound within the references' rounding: either is exact
+            continue
+        counts[feasible] += 1
+        assert (got is not None) == feasible, draw
+        if feasible:  # bit for bit the law's move, K_y z_d - K_mpc x
+            assert got == ctrl.K_y * z_d - (k0 * dz + k1 * dzd + k2 * z)
+    assert counts[True] > 30 and counts[False] > 30  # both kinds were drawn
+    z_d, dz, dzd, z, up = draws.T
+    du0 = ctrl.K_y * z_d - (k0 * dz + k1 * dzd + k2 * z)
+    mask = ctrl._qp.screen_mask(z_d, dz, dzd, z, du0, up)
+    np.testing.assert_array_equal(mask, decided)
+
+
+def test_screen_leaves_a_previous_input_the_solver_cannot_take():
+    # U1_prev outside [0, U1_max] would give OSQP l > u: such a sample goes to the solver
+    # path (counted there as a failure), even when every predicted U1 is inside the bounds.
+    ctrl = MPC(P)
+    rising = (-1.0, 0.0, 0.05, -0.95)  # predicted U1 - U1_prev ≈ 0.65, 0.86, 0.66 N
+    falling = (-1.0, 0.0, -0.05, -1.05)  # the mirror image, ≈ -0.65, -0.86, -0.66 N
+    assert ctrl._qp.screen(*rising, 0.02) is not None
+    assert ctrl._qp.screen(*rising, -0.02) is None
+    assert ctrl._qp.screen(*falling, P.U1_max - 0.02) is not None
+    assert ctrl._qp.screen(*falling, P.U1_max + 0.02) is None
+    for up in (math.nan, math.inf):
+        assert ctrl._qp.screen(*rising, up) is None
+    ctrl.reset()
+    ctrl._u_prev = -0.02
+    ctrl.altitude_thrust(0.0, -0.95, 0.05, 0.0, 0.0, -1.0, 0.0, 0.0)
+    assert ctrl.solver_failures == 1
+    free = MPC(P, constrain_thrust=False)
+    for up in (math.nan, math.inf, -math.inf):
+        assert free._qp.screen(*rising, up) is None
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"constrain_thrust": False}])
+def test_a_non_finite_move_is_a_solver_failure_not_screened(kwargs):
+    # Without any constraint row nothing bounds the move: the screen must still reject a
+    # non-finite one, which the solver path counts as a failure (status unsolved).
+    ctrl = MPC(P, **kwargs)
+    u1 = ctrl.altitude_thrust(0.0, 0.0, 0.0, 0.0, 0.0, math.inf, 0.0, 0.0)
+    assert ctrl.solver_failures == 1
+    assert ctrl.signals()["solver_status"] not in (STATUS_SOLVED, STATUS_SOLVED_INACCURATE)
+    assert not (math.isfinite(u1) and 0.0 < u1 < P.U1_max)
+
+
+def test_unconstrained_samples_take_the_screen_alone(monkeypatch):
+    # The paper's step never nears a bound: every sample must be settled by the screen
+    # (no general step, no q, no solver) with exactly the closed form's move.
+    def general(self, *args):
+        raise AssertionError("sample left the fast path")
+
+    monkeypatch.setattr(MPC, "_general_move", general)
+    _, us_qp, status = closed_loop(MPC(P), -1.0, 200)
+    _, us_cf, _ = closed_loop(MPC(P, solver="closed-form"), -1.0, 200)
+    assert status == [STATUS_SOLVED] * 200
+    np.testing.assert_array_equal(us_qp, us_cf)

@@ -595,9 +595,35 @@ class MPC(AltitudeController):
             + ")",
             "q_of",
         )
+        # ΔÛ* = H⁻¹Φᵀ(R̄_s z_d - F x) row by row, as (z_d, Δz, Δż, z) coefficients; row 0 is the
+        # law's own (K_y, -K_mpc), the floats du_free is computed with.
+        gain = np.linalg.solve(d.hessian, d.Phi.T)
+        gains = np.column_stack([gain @ d.Rs_bar, -(gain @ d.F)])
+        gains[0] = (self._ky, -self._k0, -self._k1, -self._k2)
+        # U1_prev must allow l <= u (the check of altitude_thrust before a solve)
+        up_check = f"0.0 <= up <= {self._u1_max!r}" if self.constrain_thrust else "up - up == 0.0"
         self._qp = _ExactQP(
-            self._P, self._A_con, self._l0, self._u0, self._shift, self._u1_max, self._Gq
+            self._P,
+            self._A_con,
+            self._l0,
+            self._u0,
+            self._shift,
+            self._u1_max,
+            gains,
+            up_check,
         )
+        # The single-run fast path with the set-point held over the horizon: OSQP's screen,
+        # or the closed form's move alone (same operations as du_free); the general step
+        # (:meth:`_general_move`) for preview and for what the screen leaves.
+        self._screened = self.solver == "osqp"
+        if self.preview:
+            self._screen = None
+        elif self._screened:
+            self._screen = self._qp.screen
+        else:
+            self._screen = _compile(
+                f"def law(z_d, dz, dzd, z, up):\n    return {self._qp.du0_source}", "law"
+            )
 
     def _new_solver(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
         import osqp
@@ -722,6 +748,40 @@ class MPC(AltitudeController):
         self._z_prev = z
         self._zd_prev = z_dot
         u_prev = self._u_prev
+        screen = self._screen
+        if screen is None:
+            du = self._general_move(t, z_d, dz, dzd, z, u_prev)
+        else:
+            du = screen(z_d, dz, dzd, z, u_prev)
+            if du is None:
+                du = self._general_move(t, z_d, dz, dzd, z, u_prev)
+            elif self._screened:
+                # The unconstrained optimum satisfies every constraint, so it is the QP's
+                # optimum (KKT, all multipliers zero) and du the closed form's move: no solve.
+                self._active[0] = None
+                self._status = STATUS_SOLVED
+        dmax = self.du_max
+        if dmax is not None:
+            if du > dmax:
+                du = dmax
+            elif du < -dmax:
+                du = -dmax
+        u1 = u_prev + du
+        if self.constrain_thrust:  # comparisons keep a NaN a NaN
+            if u1 < 0.0:
+                u1 = 0.0
+            elif u1 > self._u1_max:
+                u1 = self._u1_max
+        self._du = u1 - u_prev
+        self._u_prev = u1
+        return u1
+
+    def _general_move(
+        self, t: float, z_d: float, dz: float, dzd: float, z: float, u_prev: float
+    ) -> float:
+        """The move of one run's sample (N) when :meth:`altitude_thrust`'s screen did not
+        settle it: preview, the closed-form solver, a constrained QP or a sample the solver
+        cannot take (non-finite move or previous input); updates the status and counters."""
         if self.preview:
             rs = self._preview_refs(t)
             if rs.ndim != 1:
@@ -741,8 +801,8 @@ class MPC(AltitudeController):
             else:
                 ok = math.isfinite(u_prev)
             if ok and math.isfinite(du_free):
-                if rs is None:
-                    q = self._qp.screen(z_d, dz, dzd, z, du_free, u_prev)
+                if rs is None:  # the screen found the unconstrained optimum infeasible
+                    q = self._q_of(z_d, dz, dzd, z)
                 else:
                     q = tuple(
                         (
@@ -768,21 +828,7 @@ class MPC(AltitudeController):
             self._status = status
         else:
             du = du_free
-        dmax = self.du_max
-        if dmax is not None:
-            if du > dmax:
-                du = dmax
-            elif du < -dmax:
-                du = -dmax
-        u1 = u_prev + du
-        if self.constrain_thrust:  # comparisons keep a NaN a NaN
-            if u1 < 0.0:
-                u1 = 0.0
-            elif u1 > self._u1_max:
-                u1 = self._u1_max
-        self._du = u1 - u_prev
-        self._u_prev = u1
-        return u1
+        return du
 
     def _constrained_step(self, i: int, q: tuple, u_prev: float) -> tuple[int, float | None]:
         """(status, first move) of run ``i`` when the unconstrained optimum is infeasible.
@@ -861,7 +907,9 @@ class MPC(AltitudeController):
             # single runs bit for bit): q, the unconstrained optimum, its feasibility.
             with np.errstate(invalid="ignore"):
                 if rs is None:
-                    q = self._q_of(z_d, dz, dzd, z)
+                    feasible = ok & qp.screen_mask(z_d, dz, dzd, z, du_free, u_prev)
+                    # q only when some run needs the QP (none on the paper's 1 m step)
+                    q = self._q_of(z_d, dz, dzd, z) if (ok & ~feasible).any() else ()
                 else:
                     q_rows = np.array(
                         [
@@ -870,7 +918,7 @@ class MPC(AltitudeController):
                         ]
                     ).reshape(n, d.Nc)
                     q = [q_rows[:, j] for j in range(d.Nc)]
-                feasible = ok & qp.free_mask(*q, du_free, u_prev)
+                    feasible = ok & qp.free_mask(*q, du_free, u_prev)
             status[feasible] = STATUS_SOLVED
             for i in np.flatnonzero(feasible).tolist():
                 self._active[i] = None
@@ -935,10 +983,12 @@ class _ExactQP:
     ``min ½ ΔÛᵀ P ΔÛ + qᵀ ΔÛ  s.t.  l0 - U1_prev·shift <= A ΔÛ <= u0 - U1_prev·shift``,
     strictly convex (P = 2H). Three steps, cheapest first:
 
-    1. The unconstrained optimum ΔÛ* = -P⁻¹q (its first entry from the design's gains K_y,
-       K_mpc, so that an unconstrained sample gives the closed form exactly). If it satisfies
-       every constraint it *is* the QP's unique optimum (KKT with all multipliers zero): no
-       solver call.
+    1. The unconstrained optimum ΔÛ* = -P⁻¹q = H⁻¹Φᵀ(R̄_s r - F x) (its first entry from the
+       design's gains K_y, K_mpc, so that an unconstrained sample gives the closed form
+       exactly). If it satisfies every constraint it *is* the QP's unique optimum (KKT with
+       all multipliers zero): no solver call. With the held set-point, ``screen``
+       computes it from the closed-form gain rows without forming q (q is formed only when
+       the screen fails); with preview, ``free_feasible`` from q.
     2. The active set of the run's previous sample (constraints bind in runs of samples): the
        equality-constrained optimum on that set is the QP's optimum exactly when it is primal
        feasible and its multipliers have the right signs (the KKT conditions, sufficient for
@@ -955,7 +1005,15 @@ class _ExactQP:
     """
 
     def __init__(
-        self, P: np.ndarray, A: np.ndarray, l0, u0, shift, scale: float, gq: np.ndarray
+        self,
+        P: np.ndarray,
+        A: np.ndarray,
+        l0,
+        u0,
+        shift,
+        scale: float,
+        gains: np.ndarray,
+        up_check: str,
     ) -> None:
         self.nc = P.shape[0]
         self._p = np.array(P, dtype=float)
@@ -981,17 +1039,7 @@ class _ExactQP:
         vector.append("    return ok")
         self.free_feasible = _compile("\n".join(scalar), "free_feasible")
         self.free_mask = _compile("\n".join(vector), "free_mask")
-        # The held set-point's q = Gq·(z_d, Δz, Δż, z) and the screening in one call: None
-        # when the unconstrained optimum is feasible, else q (the hot path of a sample).
-        names = ["z_d", "dz", "dzd", "z"]
-        screen = ["def screen(z_d, dz, dzd, z, du0, up):"]
-        screen += [f"    q{j} = {_dot(row, names)}" for j, row in enumerate(gq.tolist())]
-        screen += ["    " + ln for ln in lines]
-        result = f"({', '.join(q)},)"
-        for check in self._row_checks([f"x{j}" for j in range(self.nc)]):
-            screen.append(f"    if not ({check}):\n        return {result}")
-        screen.append("    return None")
-        self.screen = _compile("\n".join(screen), "screen")
+        self._generate_screen(gains, up_check)
         # Which rows the unconstrained optimum -P⁻¹q violates, as an active-set guess.
         full = [_dot(neg_p_inv[j], q) for j in range(self.nc)]
         guess = [f"def violations({', '.join([*q, 'up'])}):"]
@@ -1008,6 +1056,90 @@ class _ExactQP:
             guess.append(f"    elif v < {lo!r}:\n        out.append(({i}, -1))")
         guess.append("    return tuple(out)")
         self.violations = _compile("\n".join(guess), "violations")
+
+    def _generate_screen(self, gains: np.ndarray, up_check: str) -> None:
+        """Generate ``screen`` (one run) and ``screen_mask`` (a batch): the hot path of a
+        sample with the set-point held over the horizon.
+
+        ``screen(z_d, dz, dzd, z, up)`` returns the first move ΔÛ*_0 (N) when U1_prev passes
+        ``up_check`` and the unconstrained optimum ΔÛ* satisfies every constraint (then it is
+        the QP's unique optimum, KKT with all multipliers zero), else None.
+        ``screen_mask(z_d, dz, dzd, z, du0, up)`` is the same feasibility test elementwise
+        (the batch checks U1_prev and du0 itself), with the same arithmetic, so that a batch
+        decides every sample as the single run does.
+
+        ΔÛ*_j comes straight from the closed-form gains, gains[j] · (z_d, Δz, Δż, z) with
+        gains[j] = (K_y,j, -K_mpc,j): half the operations of forming q and then -P⁻¹q, and
+        ΔÛ*_0 is the law's own move (same operations as ``MPC.altitude_thrust``'s du_free,
+        so an unconstrained sample gives the closed form exactly). Row values share their
+        common prefix (U1_prev + ΔÛ_0 + ... + ΔÛ_j is the previous row's value + ΔÛ_j, the
+        same floating-point operations as writing the sum out). When no constraint row
+        bounds ΔÛ_0 alone, an explicit check keeps a non-finite move out.
+        """
+        nc = self.nc
+        g = [[float(v) for v in row] for row in gains]
+        k = g[0]
+        # the operations of du_free in MPC.altitude_thrust, in its order
+        du0 = f"({k[0]!r}) * z_d - (({-k[1]!r}) * dz + ({-k[2]!r}) * dzd + ({-k[3]!r}) * z)"
+        self.du0_source = du0
+        body = [f"    x0 = {du0}"]
+        if nc > 1:
+            # K_y,j multiplies z_d and (the last column of F being R̄_s) -z: one product
+            body.append("    e = z_d - z")
+            body += [f"    x{j} = {_dot(g[j][:3], ['e', 'dz', 'dzd'])}" for j in range(1, nc)]
+        values, bounds = self._row_values([f"x{j}" for j in range(nc)])
+        # a row on ΔÛ_0 alone with finite bounds fails on a NaN or infinite ΔÛ_0 (U1_prev is
+        # finite once up_check passed): the closed form's non-finite move is then kept out
+        bounded = any(
+            row[0] != 0.0 and not any(row[1:]) and math.isfinite(lo) and math.isfinite(hi)
+            for row, lo, hi in zip(self.rows, self.l0, self.u0, strict=True)
+        )
+        tol = self.primal_tol
+        scalar = [
+            "def screen(z_d, dz, dzd, z, up):",
+            f"    if not ({up_check}):",
+            "        return None",
+        ]
+        scalar += body
+        vector = ["def screen_mask(z_d, dz, dzd, z, du0, up):", "    x0 = du0", *body[1:]]
+        vector.append("    ok = True")
+        if not bounded:
+            scalar.append("    if not (x0 - x0 == 0.0):\n        return None")
+        for (name, expr), (lo, hi) in zip(values, bounds, strict=True):
+            scalar.append(f"    {name} = {expr}")
+            scalar.append(f"    if not ({lo - tol!r} <= {name} <= {hi + tol!r}):")
+            scalar.append("        return None")
+            vector.append(f"    {name} = {expr}")
+            vector.append(f"    ok = ok & ({lo - tol!r} <= {name}) & ({name} <= {hi + tol!r})")
+        scalar.append("    return x0")
+        vector.append("    return ok")
+        self.screen = _compile("\n".join(scalar), "screen")
+        self.screen_mask = _compile("\n".join(vector), "screen_mask")
+
+    def _row_values(self, x: list[str]) -> tuple[list[tuple[str, str]], list[tuple[float, float]]]:
+        """(name, expression) of each constraint row's value U1_prev·shift + Σ a·x, and its
+        (lower, upper) bound; a row that extends an earlier one's terms reuses its value."""
+        values: list[tuple[str, str]] = []
+        terms_of: list[list[str]] = []
+        for i, (row, sh) in enumerate(zip(self.rows, self.shift, strict=True)):
+            terms = [] if sh == 0.0 else ["up" if sh == 1.0 else f"up * ({sh!r})"]
+            terms += [
+                n if a == 1.0 else f"({a!r}) * {n}" for a, n in zip(row, x, strict=True) if a != 0.0
+            ]
+            expr = " + ".join(terms) if terms else "0.0"
+            # the longest earlier row whose terms start this row's: left-to-right addition
+            # makes prefix + rest the same operations as the whole sum
+            best = max(
+                (r for r in range(i) if 0 < len(terms_of[r]) < len(terms)
+                 and terms[: len(terms_of[r])] == terms_of[r]),
+                key=lambda r: len(terms_of[r]),
+                default=None,
+            )  # fmt: skip
+            if best is not None:
+                expr = " + ".join([f"v{best}", *terms[len(terms_of[best]) :]])
+            values.append((f"v{i}", expr))
+            terms_of.append(terms)
+        return values, list(zip(self.l0, self.u0, strict=True))
 
     def _row_checks(self, x: list[str]) -> list[str]:
         tol = self.primal_tol
