@@ -21,13 +21,14 @@ still in cache from the previous sample. Until this measurement the bench timed 
 window right after a ``gc.collect()`` (``bench.common.measure_group``): the collection walks
 every object of the process and evicts the caches, so the window's first calls ran cold and
 their ~50 µs of misses were spread over only 20 calls. That measured the harness, not the
-step. On the 2-core AMD host (load average ~3.8, interleaved, 30 repeats) the inactive step
-was 5.46 µs that way, 2.92 µs with the same window timed without the ``gc.collect()``, and
-1.87 µs as consecutive calls, warm; the closed form 3.22, 1.10 and 0.68 µs. The timer was not
-the issue: ``perf_counter`` costs 80 ns per read here, 4 ns per call of a 20-call window.
-Inside a real 20 s simulation of the 1 m step, each call wrapped in a timer (a Python wrapper
-that itself adds ~0.2-0.3 µs), the median call took 2.3-2.6 µs and the closed form 1.1-1.2 µs:
-consecutive warm calls are what a user gets, not a window after a collection.
+step. On the 2-core AMD host (load average ~3.8, interleaved, 30 repeats; the MPC before its
+generated screen) the inactive step was 5.46 µs that way, 2.92 µs with the same window timed
+without the ``gc.collect()``, and 1.87 µs as consecutive calls, warm; the closed form 3.22,
+1.10 and 0.68 µs. The timer was not the issue: ``perf_counter`` costs 80 ns per read here,
+4 ns per call of a 20-call window. Inside a real 20 s simulation of the 1 m step, each call
+wrapped in a timer (wrapper and timer add ~0.14 µs), the median call took 2.3-2.6 µs and the
+closed form 1.1-1.2 µs (with the screen: 1.43 µs): consecutive warm calls are what a user
+gets, not a window after a collection.
 
 So each measurement is now ``passes`` passes over the window: before each pass ``setup()``
 (untimed) puts the controller back in the state the recorded run had at the window's start
