@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from quadanalysis.figures.style import figure_png, new_figure, png_size, style_context
@@ -105,6 +105,7 @@ def test_a_placeholder_never_reaches_a_pdf_rendered_the_plain_way(figures):
     width=st.floats(1.0, 8.0).map(lambda x: round(x, 3)),
     height=st.floats(0.8, 9.0).map(lambda x: round(x, 3)),
 )
+@example(width=1.0, height=4.52)  # 677.99999999999994 pixels: the canvas makes it 678
 def test_png_size_is_known_before_the_figure_is_rendered(width, height):
     with style_context():
         fig = new_figure(width, height)

@@ -225,7 +225,16 @@ def png_size(fig: Figure) -> tuple[int, int]:
     -------
     (int, int)
     """
-    width, height = fig.bbox_inches.size * PNG_DPI
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    dpi = fig.dpi
+    try:
+        # the canvas's own rounding (matplotlib ≥ 3.10 rounds up sizes within 1e-8 of a
+        # pixel: 4.52 in at 150 dpi is 678 pixels, not int(677.999…)), at the PNG's dpi
+        fig.dpi = PNG_DPI
+        width, height = fig.canvas.get_width_height(physical=True)
+    finally:
+        fig.dpi = dpi
     return int(width), int(height)
 
 
