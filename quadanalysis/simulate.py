@@ -668,6 +668,7 @@ def simulate(
         and batch_size is None
         and metric_setup is None
         and np.ndim(plant.mass) == 0
+        and n_steps >= 1  # a run shorter than half a plant step: the generic engine's sample
     ):
         lean = (
             _LEAN_LOOP
@@ -995,45 +996,67 @@ def _float_loop(law: str, switch: float, limited: bool, every_ctrl: bool, every_
 
 
 _LEAN_LAWS = {
-    # The law as in _LAWS_FLOAT, for a loop that records only what the recursion needs: the
-    # PID's integral and command follow from z and ż afterwards, by the same operations.
+    # The law as in _LAWS_FLOAT, ending with the commanded U1 in ``u1``: the one number per
+    # step the loop records (the state and the law's signals follow from it afterwards).
     "pid-plain": """
+error = z - z_d
 integral = integral + ki_dt * error
 u1 = hover + kp * error + kd * (z_dot - z_d_dot) + integral
 """,
     "smc": """
+error = z - z_d
 error_rate = z_dot - z_d_dot
 s = error_rate + c * error
 SWITCH
 u1 = mass_over_one * (kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot)
-record_u1(u1)
 """,
 }
+_LEAN_SWITCH = {
+    # _SWITCH_FLOAT's functions without a call: the same value for every s, NaN included
+    # (sgn: 0 for NaN as (s > 0) − (s < 0); sat: min(max(x, −1), 1) keeps x unless a bound
+    # compares beyond it, NaN kept). tanh stays math.tanh, whose value numpy may not repeat.
+    0.0: "sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)",
+    1.0: "sw = s / phi\nsw = -1.0 if sw < -1.0 else (1.0 if sw > 1.0 else sw)",
+    2.0: "sw = tanh(s / phi)",
+}
+#: Plant steps between the lean loop's looks at the state (a run that has left the band stops
+#: within this many steps; the exact step is found afterwards).
+_LEAN_CHUNK = 1024
 _LEAN_LOOPS: dict[tuple, Any] = {}
 
 
 def _lean_loop(law: str, switch: float):
     """The float loop of a run sampled and recorded every plant step without thrust limits
-    (the paper's runs), leaner than :func:`_float_loop`'s: references by iteration, the
-    divergence test without calls (−b ≤ e ≤ b and (z + ż)·0 = 0 are abs(e) ≤ b and
-    isfinite(z + ż), NaN included), and only the records the law cannot give afterwards."""
+    (the paper's runs), leaner than :func:`_float_loop`'s: the references by iteration, the
+    switching function inline, one record a step (the commanded U1, appended) and no
+    divergence test per step.
+
+    The state, the law's signal and the step at which the run diverged follow from the
+    recorded U1 afterwards (:func:`_run_hover_lean`). Past a divergence the loop goes on with
+    whatever the floats become (overflow gives ±inf, then NaN, and never raises in these
+    operations), so it only looks at the state once every :data:`_LEAN_CHUNK` steps, to stop
+    a run that has gone out of the band instead of finishing it for nothing.
+    """
     key = (law, switch)
     loop = _LEAN_LOOPS.get(key)
     if loop is not None:
         return loop
-    law_code = _LEAN_LAWS[law].replace("SWITCH", _SWITCH_FLOAT.get(switch, ""))
+    law_code = _LEAN_LAWS[law].replace("SWITCH", _LEAN_SWITCH.get(switch, ""))
     body = (
-        "error = z - z_d\n"
-        "if not (-bound <= error <= bound and (z + z_dot) * 0.0 == 0.0):\n"
-        "    break\n"
-        "record_z(z)\nrecord_z_dot(z_dot)\n"
-        + law_code.strip("\n")
-        + "\nacceleration = g - u1 / m\n"
+        law_code.strip("\n")
+        + "\nu1s.append(u1)\n"  # the method call: 3.11 specialises list.append called so
+        "acceleration = g - u1 / m\n"
         "z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration\n"
     )
     # the PID reads no z̈_d: one list fewer to walk
     references = "z_d, z_d_dot" if law == "pid-plain" else "z_d, z_d_dot, z_d_ddot"
     lists = "z_refs, z_ref_dots" if law == "pid-plain" else "z_refs, z_ref_dots, z_ref_ddots"
+    # −b ≤ e ≤ b and (z + ż)·0 = 0 are abs(e) ≤ b and isfinite(z + ż), NaN included
+    look = (
+        "error = z - z_refs[len(u1s)]\n"
+        "if not (-bound <= error <= bound and (z + z_dot) * 0.0 == 0.0):\n"
+        "    break\n"
+    )
     source = (
         "def run(z, z_dot, n_steps, z_refs, z_ref_dots, z_ref_ddots, parameters, bound, m, g,\n"
         "        h, tanh):\n"
@@ -1044,15 +1067,17 @@ def _lean_loop(law: str, switch: float):
             "mass_over_one = mass_nominal / 1.0\n"
             "half_h2 = 0.5 * h * h\n"
             "integral = 0.0\n"
-            "zs, z_dots, u1s = [], [], []\n"
-            "record_z, record_z_dot, record_u1 = zs.append, z_dots.append, u1s.append\n"
-            f"for {references} in islice(zip({lists}), n_steps):\n"
-            + _indent(body, 4)
-            + "return zs, z_dots, u1s, z, z_dot\n",
+            "u1s = []\n"
+            f"steps = islice(zip({lists}), n_steps)\n"
+            f"for _ in range(0, n_steps, {_LEAN_CHUNK}):\n"
+            + _indent(f"for {references} in islice(steps, {_LEAN_CHUNK}):\n", 4)
+            + _indent(body, 8)
+            + _indent(look, 4)
+            + "return u1s\n",
             4,
         )
     )
-    namespace: dict[str, Any] = {"math": math, "islice": itertools.islice}
+    namespace: dict[str, Any] = {"islice": itertools.islice}
     exec(compile(source, f"<lean loop {key}>", "exec"), namespace)  # noqa: S102
     loop = _LEAN_LOOPS[key] = namespace["run"]
     return loop
@@ -1061,66 +1086,80 @@ def _lean_loop(law: str, switch: float):
 def _run_hover_lean(
     *, spec, controller, plant, x0, n_steps, plant_step, references, reference_arrays, bound
 ) -> dict[str, Any]:
-    """:func:`_run_hover_floats` for the runs :func:`_lean_loop` covers: the loop records z
-    and ż (and the SMC's U1); the rest is computed from them with the loop's operations in
-    the loop's order, elementwise (cumulative sums are sequential), so the numbers are the
-    same to the last bit."""
+    """:func:`_run_hover_floats` for the runs :func:`_lean_loop` covers.
+
+    The loop records the commanded U1 of every step; with the input known, the plant is a
+    chain of additions, so the state is rebuilt from it as running sums (``cumsum`` adds in
+    order, as the loop did) of the loop's own terms:
+    ż_{k+1} = ż_k + h·a_k and z_{k+1} = (z_k + h·ż_k) + (h²/2)·a_k, a_k = g − U1_k/m.
+    The law's signal and the divergence test then follow elementwise with the loop's
+    operations in the loop's order, so every number is the same to the last bit.
+    """
     code, par, _, signal_name = spec
     values = par.tolist()
     loop = _lean_loop("pid-plain" if code == 1 else "smc", values[3] if code == 2 else -1.0)
     z_refs, z_ref_dots, z_ref_ddots = references
-    zs, z_dots, u1s, z_end, z_dot_end = loop(
-        *(float(v) for v in x0),
-        n_steps,
-        z_refs,
-        z_ref_dots,
-        z_ref_ddots,
-        values,
-        bound,
-        float(plant.mass),
-        float(plant.g),
-        plant_step,
-        math.tanh,
-    )
-    kept = len(zs)
-    diverged, divergence_time = kept < n_steps, kept * plant_step if kept < n_steps else math.nan
-    final = False
-    if not diverged:
-        error = z_end - z_refs[n_steps]
-        if -bound <= error <= bound and (z_end + z_dot_end) * 0.0 == 0.0:
-            final = True
-        else:
-            diverged, divergence_time = True, n_steps * plant_step
+    z0, z_dot0 = (float(v) for v in x0)
+    m, g, h = float(plant.mass), float(plant.g), plant_step
+    u1s = loop(z0, z_dot0, n_steps, z_refs, z_ref_dots, z_ref_ddots, values, bound, m, g, h,
+               math.tanh)  # fmt: skip
+    # fewer than n_steps only when the loop stopped a run found out of the band
+    steps = len(u1s)
     # fromiter: half np.array's time on a list of floats
-    z = np.fromiter(zs, float, kept)
-    z_dot = np.fromiter(z_dots, float, kept)
-    error = z - reference_arrays[0][:kept]
-    rate = z_dot - reference_arrays[1][:kept]
+    command = np.fromiter(u1s, float, steps)
+    del u1s
+    half_h2 = 0.5 * h * h
+    with np.errstate(all="ignore"):  # past a divergence the floats overflow, as the loop's
+        acceleration = g - command / m
+        z_dot = np.empty(steps + 1)
+        z_dot[0] = z_dot0
+        np.multiply(h, acceleration, out=z_dot[1:])
+        np.cumsum(z_dot, out=z_dot)
+        # z's two additions a step, interleaved: z_0, h·ż_0, (h²/2)·a_0, h·ż_1, ...
+        sums = np.empty(2 * steps + 1)
+        sums[0] = z0
+        np.multiply(h, z_dot[:-1], out=sums[1::2])
+        np.multiply(half_h2, acceleration, out=sums[2::2])
+        np.cumsum(sums, out=sums)
+        z = sums[::2]
+        error = z - reference_arrays[0][: steps + 1]
+        # the loops' test at every step and at the final state (abs(e) ≤ b, z + ż finite)
+        fine = np.abs(error) <= bound
+        fine &= np.isfinite(z + z_dot)
+    rows = int(fine.argmin()) if not fine.all() else steps + 1  # records before a divergence
+    diverged = rows <= n_steps
+    divergence_time = rows * plant_step if diverged else math.nan
+    kept = min(rows, n_steps)  # loop steps recorded: the last record is the final state
+    final = not diverged
+    error = error[:kept]
+    rate = z_dot[:kept] - reference_arrays[1][:kept]
+    command = command[:kept]
     if code == 1:
+        # the integral's running sum from 0.0, as the loop's (0.0 + x, not x, first)
         kp, ki, kd, dt, hover = values[:5]
-        signal = np.cumsum(ki * dt * error)
-        command = hover + kp * error + kd * rate + signal
+        signal = np.empty(kept + 1)
+        signal[0] = 0.0
+        np.multiply(ki * dt, error, out=signal[1:])
+        np.cumsum(signal, out=signal)
+        signal = signal[1:]
         controller._integral = float(signal[-1]) if kept else 0.0
     else:
         signal = rate + values[2] * error
-        command = np.fromiter(u1s, float, kept)
         controller._s = float(signal[-1]) if kept else 0.0
     # the loop's running sum (sequential, as cumsum) and maximum over the control steps
     variation = float(np.cumsum(np.abs(np.diff(command)))[-1]) if kept > 1 else 0.0
     peak = float(command.max()) if kept else -math.inf
     n_rec = n_steps + 1
-    rows = kept + final
     # empty, then every entry written once: np.full would write each twice
     state = np.empty((n_rec, 2))
-    state[:kept, 0] = z
-    state[:kept, 1] = z_dot
+    state[:rows, 0] = z[:rows]
+    state[:rows, 1] = z_dot[:rows]
     u1_commanded = np.empty(n_rec)
     u1_commanded[:kept] = command
     recorded = np.empty(n_rec)
     recorded[:kept] = signal
     if final:
         # the last record holds the final state with the last sample's command and signal
-        state[kept] = z_end, z_dot_end
         u1_commanded[kept] = command[-1]
         recorded[kept] = signal[-1]
     state[rows:] = math.nan

@@ -13,7 +13,7 @@ import math
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from quadanalysis.controllers.pid import PID
@@ -640,12 +640,17 @@ def test_reference_grid_is_shared_read_only_and_any_callable_still_works():
     assert by_callable.z[-1] < 0.0
 
 
+def _bits(values):
+    # the float64 bit patterns: equal arrays with a -0.0 where the other has 0.0 differ here
+    return np.ascontiguousarray(values, dtype=float).view(np.uint64)
+
+
 def _assert_identical(fast, slow):
     for name in ("state", "u", "u1_commanded"):
-        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+        np.testing.assert_array_equal(_bits(getattr(fast, name)), _bits(getattr(slow, name)))
     assert fast.signals.keys() == slow.signals.keys()
     for key in fast.signals:
-        np.testing.assert_array_equal(fast.signals[key], slow.signals[key])
+        np.testing.assert_array_equal(_bits(fast.signals[key]), _bits(slow.signals[key]))
     for name in ("peak_thrust", "control_total_variation", "time_at_limit", "divergence_time"):
         np.testing.assert_equal(getattr(fast, name), getattr(slow, name))
     assert fast.diverged == slow.diverged
@@ -661,7 +666,18 @@ def _assert_identical(fast, slow):
         lambda: SMC(P, switching="tanh"),
     ],
 )
-@pytest.mark.parametrize("case", ["step", "trapezoid", "falls mid-run", "falls at the end"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "step",
+        "trapezoid",
+        "falls mid-run",
+        "falls at the end",
+        "falls after a look",
+        "leaves the band and comes back",
+        "overflows",
+    ],
+)
 def test_lean_loop_is_the_float_loop_exactly(make, case, monkeypatch):
     import quadanalysis.simulate as engine
 
@@ -674,6 +690,18 @@ def test_lean_loop_is_the_float_loop_exactly(make, case, monkeypatch):
         options.update(plant=HoverPlant(P, mass=20.0 * P.m), divergence_bound=1.5)
         if case == "falls at the end":  # the run ends at the step that leaves the band
             duration = simulate(make(), reference, 3.0, **options).divergence_time
+        elif case == "falls after a look":
+            # a band the fall leaves only after 1.5 s: past the loop's first look at the state
+            free = simulate(make(), reference, 3.0, **{**options, "divergence_bound": math.inf})
+            options["divergence_bound"] = np.abs(free.z - free.z_ref)[:1501].max()
+    elif case == "leaves the band and comes back":
+        # a kick: |z| grows, then the law brings it back; the band is half the excursion
+        reference, options["x0"] = HOLD, (0.0, 3.0)
+        options["divergence_bound"] = 0.5 * np.abs(simulate(make(), HOLD, 3.0, **options).z).max()
+    elif case == "overflows":
+        # a vehicle 1e5 times too light: the loop gain is unstable, the state overflows to inf
+        # and NaN, and only non-finiteness stops the run (no band)
+        options.update(plant=HoverPlant(P, mass=1e-5 * P.m), divergence_bound=math.inf)
     lean = simulate(make(), reference, duration, **options)
     monkeypatch.setattr(engine, "_LEAN_LOOP", False)
     float_loop = simulate(make(), reference, duration, **options)
@@ -681,8 +709,87 @@ def test_lean_loop_is_the_float_loop_exactly(make, case, monkeypatch):
     generic = simulate(make(), reference, duration, **options)
     _assert_identical(lean, float_loop)
     _assert_identical(lean, generic)
-    if case.startswith("falls"):
+    if case in ("step", "trapezoid"):
+        assert not lean.diverged
+    else:
         assert lean.diverged and 0.0 < lean.divergence_time <= duration
-        if case == "falls at the end":
-            assert lean.divergence_time == pytest.approx(duration)
-            assert np.isfinite(lean.z[:-1]).all() and math.isnan(lean.z[-1])
+        assert np.isfinite(lean.z).sum() == round(lean.divergence_time / 1e-3)
+    if case == "falls at the end":
+        assert lean.divergence_time == pytest.approx(duration)
+        assert np.isfinite(lean.z[:-1]).all() and math.isnan(lean.z[-1])
+    elif case == "falls after a look":
+        assert lean.divergence_time > engine._LEAN_CHUNK * 1e-3
+    elif case == "leaves the band and comes back":
+        # out at the divergence, back in the band later (the run was not ended by a look)
+        z = simulate(make(), HOLD, 3.0, x0=(0.0, 3.0), jit=False).z
+        step = round(lean.divergence_time / 1e-3)
+        assert abs(z[step]) > options["divergence_bound"] >= abs(z[-1])
+    elif case == "overflows":
+        assert np.nanmax(np.abs(lean.z)) > 1e250  # the last finite states before the overflow
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    law=st.sampled_from(["pid", "sgn", "sat", "tanh"]),
+    gains=st.tuples(*[st.floats(0.1, 20.0)] * 3),
+    x0=st.tuples(st.sampled_from([0.0, -0.0, -1.0, 0.3]), st.sampled_from([0.0, -0.0, 2.0])),
+    final=st.sampled_from([0.0, -1.0, -3.0]),
+    mass=st.sampled_from([1.0, 0.5, 3.0, 20.0]),
+    bound=st.sampled_from([math.inf, 100.0, 2.0]),
+)
+# z = −0.0 on z_d = 0: the first error is −0.0, and the integral 0.0 + (−0.0) = 0.0
+@example(law="pid", gains=(1.0, 1.0, 1.0), x0=(-0.0, 0.0), final=0.0, mass=1.0, bound=100.0)
+def test_lean_loop_is_the_float_loop_exactly_for_any_law_vehicle_and_start(
+    law, gains, x0, final, mass, bound
+):
+    import quadanalysis.simulate as engine
+
+    def make():
+        if law == "pid":
+            return PID(P, Kp=gains[0], Ki=gains[1], Kd=gains[2])
+        return SMC(P, Ka=gains[0], Kb=gains[1], c=gains[2], switching=law)
+
+    options = {"jit": False, "x0": x0, "plant": HoverPlant(P, mass=mass * P.m),
+               "divergence_bound": bound}  # fmt: skip
+    lean = simulate(make(), Step(final=final), 2.0, **options)
+    engine._LEAN_LOOP = False  # not monkeypatch: a function-scoped fixture under hypothesis
+    try:
+        float_loop = simulate(make(), Step(final=final), 2.0, **options)
+    finally:
+        engine._LEAN_LOOP = True
+    _assert_identical(lean, float_loop)
+
+
+@pytest.mark.parametrize("law", ["pid-plain", "smc"])
+def test_lean_loop_stops_a_run_out_of_the_band_at_its_next_look(law):
+    import quadanalysis.simulate as engine
+    from quadanalysis import compiled
+
+    controller = PID(P) if law == "pid-plain" else SMC(P, switching="tanh")
+    spec = compiled.law_spec(controller, HoverPlant(P))
+    n_steps = 20_000
+    references = [[-1.0] * (n_steps + 1), [0.0] * (n_steps + 1), [0.0] * (n_steps + 1)]
+    loop = engine._lean_loop(law, spec[1][3] if law == "smc" else -1.0)
+    arguments = (spec[1].tolist(), 1.5, 20.0 * P.m, P.g, 1e-3, math.tanh)
+    falling = loop(0.0, 0.0, n_steps, *references, *arguments)
+    fallen = simulate(controller, Step(final=-1.0), 20.0, jit=False,
+                      plant=HoverPlant(P, mass=20.0 * P.m), divergence_bound=1.5)  # fmt: skip
+    step = round(fallen.divergence_time / 1e-3)
+    # the loop ran on to its first look after the divergence, and stopped there
+    assert step < len(falling) <= step + engine._LEAN_CHUNK
+    assert len(falling) % engine._LEAN_CHUNK == 0
+    # in the band, the run goes to its end
+    arguments = (spec[1].tolist(), 1.5, P.m, P.g, 1e-3, math.tanh)
+    assert len(loop(0.0, 0.0, n_steps, *references, *arguments)) == n_steps
+
+
+@pytest.mark.parametrize("make", [lambda: PID(P), lambda: SMC(P, switching="tanh")])
+def test_a_run_shorter_than_half_a_plant_step_is_one_sample_on_every_path(make, monkeypatch):
+    import quadanalysis.simulate as engine
+
+    runs = [simulate(make(), Step(final=-1.0), 1e-13, jit=False)]
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", False)
+    runs.append(simulate(make(), Step(final=-1.0), 1e-13, jit=False))
+    for run in runs:
+        assert run.state.shape == (1, 2) and run.u1_commanded[0] > 0.0  # the first sample's
+    _assert_identical(runs[0], runs[1])
