@@ -75,6 +75,52 @@ def test_single_runs_equal_the_python_engine(law, scenario, preset):
     assert np.isfinite(fast.z).all()  # a meaningful comparison, not NaN against NaN
 
 
+TANH_OPTIONS = {
+    "every step": {},
+    "kicked down, recorded every 10 ms": {"x0": (-3.0, 4.0), "record_step": 0.01},
+    "kicked up": {"x0": (2.0, -6.0)},
+    "online metrics": {"metrics": True},
+    "falls out of the band": {"plant_mass": 20.0, "divergence_bound": 1.5},
+    "overflows": {"plant_mass": 1e-5, "divergence_bound": math.inf},
+}
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+@pytest.mark.parametrize("boundary_layer", [0.01, 0.05, 1.0])
+@pytest.mark.parametrize("case", sorted(TANH_OPTIONS))
+def test_unsaturated_tanh_smc_runs_equal_the_python_engine(preset, scenario, boundary_layer, case):
+    # The SMC with tanh sampled every plant step without thrust limits (the paper's runs) has
+    # a kernel of its own (hover._smc_tanh_range): the acceleration from the law's terms
+    # with one division, rounded otherwise than U1/m. 2/φ = 200 amplifies that the most.
+    p = QuadParams.preset(preset)
+    reference, duration = SCENARIOS[scenario]
+    options = dict(TANH_OPTIONS[case])
+    if "plant_mass" in options:
+        options["plant"] = HoverPlant(p, mass=options.pop("plant_mass") * p.m)
+    laws = [SMC(p, switching="tanh", boundary_layer=boundary_layer) for _ in range(2)]
+    fast = simulate(laws[0], reference, duration, jit=True, **options)
+    slow = simulate(laws[1], reference, duration, jit=False, **options)
+    assert fast.engine == "compiled" and slow.engine == "python"
+    assert_equal_runs(fast, slow)
+    assert laws[0].signals()["s"] == pytest.approx(laws[1].signals()["s"], rel=1e-12, abs=1e-12)
+    if case == "online metrics":
+        # to 1e-12 absolute as well, as the states: the SMC tracks the sine to ~1e-8 m, and
+        # an IAE of 2e-7 m·s is then only good to the states' last bits relatively
+        for key in fast.metrics:
+            np.testing.assert_allclose(fast.metrics[key], slow.metrics[key], rtol=1e-12, atol=1e-12)
+    if case in ("falls out of the band", "overflows"):
+        assert fast.diverged and 0.0 < fast.divergence_time < duration
+    else:
+        assert not fast.diverged and np.isfinite(fast.z).all()
+    if case.startswith("kicked") and boundary_layer < 1.0:
+        # the law's branches: saturated (|2s/φ| > 40; below for a kick down, above for a kick
+        # up) and the layer
+        ratio = 2.0 * slow.signals["s"] / boundary_layer
+        assert (ratio.min() < -40.0) if "down" in case else (ratio.max() > 40.0)
+        assert np.any(np.abs(ratio) < 40.0)
+
+
 @pytest.mark.parametrize("law", sorted(LAWS))
 def test_batches_of_off_nominal_vehicles_equal_the_python_engine(law):
     p = QuadParams.preset("os4")

@@ -431,6 +431,158 @@ def _hover_range(
 
 
 @njit(**_JIT)
+def _smc_tanh_range(
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    rec_ratio,
+    rec_step,
+    refs,
+    mass,
+    g,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    bound,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """The single run of :func:`hover_runs` for the SMC with tanh sampled every plant step
+    without thrust limits (the paper's SMC runs), with a shorter chain of dependent operations
+    from one step's state to the next than :func:`_hover_range`'s.
+
+    There a step waits on s → tanh(s/φ) = (e − 1)/(e + 1), e = exp(2s/φ) (a division) → U1
+    (four additions, a product) → U1/m (a second division) → the state. Here, with
+    k1 = m̂/m and k2 = k1·Ka (m̂ the law's nominal mass), the same acceleration is taken as
+
+        a = g − k1·R − k2·tanh = (g − k1·R − k2) + 2·k2/(e + 1),
+
+    R the law's other terms (Kb·s + c·ė + g − z̈_d, computed while exp runs): one division
+    and one addition after exp. U1 is written as the law writes it, for the records. Same
+    law and plant, rounded otherwise: the runs stay within 1e-12 of the Python path (a
+    boundary layer of 0.01 m/s, a gain 2/φ of 200, uses a third of that; tests). The next
+    step's s stays that of the updated state: taken from the state before the update it
+    would skip the rounding of z that the Python path has, which 2/φ amplifies beyond 1e-12.
+    """
+    i = 0
+    if diverged[i]:
+        return
+    ka, kb, c = law_par[S_KA], law_par[S_KB], law_par[S_C]
+    two_over_phi = 2.0 / law_par[S_PHI]
+    scale = law_par[S_M] / 1.0  # the law's m̂ / (cos φ cos θ = 1 on the level hover plant)
+    g_nominal = law_par[S_G]
+    half_h2 = 0.5 * h * h
+    tail_start = metric_par[Q_TAIL_START]
+    has_signal = rec_sig.shape[0] > 0
+    m = mass[i]
+    k1 = scale / m
+    k2 = k1 * ka
+    saturation = 2.0 * _TANH_SATURATES
+    z = x[i, 0]
+    z_dot = x[i, 1]
+    u1 = held[i, 0]
+    u1_cmd = held[i, 1]
+    peak = acc[i, 0]
+    variation = acc[i, 1]
+    sig = signal[i]
+    s0 = law_state[i, 0]
+    row = rec_index[i]
+    phase_r = k_start % rec_ratio
+    r = k_start // rec_ratio
+    for k in range(k_start, k_stop):
+        t = k * h
+        recorded = phase_r == 0
+        control = k < n_steps or k == 0
+        if control or recorded or k == n_steps:
+            if not (abs(z - refs[k, 0]) <= bound and math.isfinite(z + z_dot)):
+                diverged[i] = True
+                divergence_time[i] = t
+                break
+        acceleration = 0.0
+        if control:
+            previous = u1
+            z_d_ddot = refs[k, 2]
+            error = z - refs[k, 0]
+            error_rate = z_dot - refs[k, 1]
+            s = error_rate + c * error
+            y = s * two_over_phi  # as _tanh_of_ratio
+            rest = kb * s + c * error_rate + g_nominal - z_d_ddot
+            if y > saturation:
+                sw = 1.0
+                acceleration = g - k1 * rest - k2
+            elif y < -saturation:
+                sw = -1.0
+                acceleration = g - k1 * rest + k2
+            else:
+                e = math.exp(y)
+                sw = (e - 1.0) / (e + 1.0)
+                acceleration = (g - k1 * rest - k2) + (2.0 * k2) / (e + 1.0)
+            # U1 as the law writes it (the record; the acceleration above is its effect)
+            u1_cmd = scale * (kb * s + ka * sw + c * error_rate + g_nominal - z_d_ddot)
+            u1 = u1_cmd
+            if u1 > peak:
+                peak = u1
+            if k > 0:
+                variation += abs(u1 - previous)
+            sig = s
+            s0 = s
+        if recorded:
+            if row >= 0:
+                rec_x[row, r, 0] = z
+                rec_x[row, r, 1] = z_dot
+                rec_u[row, r, 0] = u1
+                rec_u[row, r, 1] = 0.0
+                rec_u[row, r, 2] = 0.0
+                rec_u[row, r, 3] = 0.0
+                rec_cmd[row, r] = u1_cmd
+                if has_signal:
+                    rec_sig[row, r] = sig
+            if metric_on:
+                _metric_sample(
+                    met,
+                    i,
+                    metric_par,
+                    r,
+                    r * rec_step,
+                    (r - 1) * rec_step,
+                    z,
+                    z_fine[r],
+                    u1,
+                    r >= tail_start,
+                )
+            r += 1
+        if k == n_steps:
+            break
+        z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration
+        phase_r += 1
+        if phase_r == rec_ratio:
+            phase_r = 0
+    if diverged[i] and row >= 0:
+        _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal)
+    law_state[i, 0] = s0
+    x[i, 0] = z
+    x[i, 1] = z_dot
+    held[i, 0] = u1
+    held[i, 1] = u1_cmd
+    acc[i, 0] = peak
+    acc[i, 1] = variation
+    signal[i] = sig
+
+
+@njit(**_JIT)
 def _nan_records(row, r, rec_x, rec_u, rec_cmd, rec_sig, has_signal):
     # Records from a divergence on are NaN (the arrays arrive uninitialised); every kernel's
     # state width (2 hover, 3 with a motor lag, 12 for the 6-DOF plant).
@@ -876,6 +1028,37 @@ def hover_runs(
     (N,) the law's recorded signal, ``law_state`` (N, 3), ``diverged``/``divergence_time``;
     records go to row ``rec_index[i]`` (-1: not kept) of ``rec_*``; online metrics to ``met``.
     """
+    if single and law == LAW_SMC and law_par[S_SWITCH] == 2.0 and ctrl_ratio == 1 and not limited:
+        _smc_tanh_range(
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            rec_ratio,
+            rec_step,
+            refs,
+            mass,
+            g,
+            law_par,
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            bound,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
+        return
     if single:
         _hover_range(
             0,
