@@ -1094,6 +1094,12 @@ def _run_hover_lean(
     ż_{k+1} = ż_k + h·a_k and z_{k+1} = (z_k + h·ż_k) + (h²/2)·a_k, a_k = g − U1_k/m.
     The law's signal and the divergence test then follow elementwise with the loop's
     operations in the loop's order, so every number is the same to the last bit.
+
+    Everything is computed in place, in the records (one block, as the compiled runs', from
+    :data:`quadanalysis.compiled._RECORD_POOL`) and in one scratch block from the same pool:
+    a dozen fresh arrays of a 20 s run each had their pages faulted in whenever the
+    allocator had handed them back to the system (each run's, in some processes), which
+    cost more than all the arithmetic.
     """
     code, par, _, signal_name = spec
     values = par.tolist()
@@ -1108,66 +1114,69 @@ def _run_hover_lean(
     # fromiter: half np.array's time on a list of floats
     command = np.fromiter(u1s, float, steps)
     del u1s
+    n_rec = n_steps + 1
+    rec_x, rec_u, rec_cmd, rec_sig = compiled._record_arrays(1, n_rec, True)
+    state, inputs, u1_commanded, recorded = rec_x[0], rec_u[0], rec_cmd[0], rec_sig[0]
+    scratch = compiled._RECORD_POOL.take(5 * steps + 3)
+    acceleration = scratch[:steps]
+    sums = scratch[steps : 3 * steps + 1]
+    error = scratch[3 * steps + 1 : 4 * steps + 2]
+    spare = scratch[4 * steps + 2 :]
+    z, z_dot = state[: steps + 1, 0], state[: steps + 1, 1]
     half_h2 = 0.5 * h * h
     with np.errstate(all="ignore"):  # past a divergence the floats overflow, as the loop's
-        acceleration = g - command / m
-        z_dot = np.empty(steps + 1)
+        np.divide(command, m, out=acceleration)
+        np.subtract(g, acceleration, out=acceleration)
         z_dot[0] = z_dot0
         np.multiply(h, acceleration, out=z_dot[1:])
         np.cumsum(z_dot, out=z_dot)
         # z's two additions a step, interleaved: z_0, h·ż_0, (h²/2)·a_0, h·ż_1, ...
-        sums = np.empty(2 * steps + 1)
         sums[0] = z0
         np.multiply(h, z_dot[:-1], out=sums[1::2])
         np.multiply(half_h2, acceleration, out=sums[2::2])
         np.cumsum(sums, out=sums)
-        z = sums[::2]
-        error = z - reference_arrays[0][: steps + 1]
+        z[:] = sums[::2]
+        np.subtract(z, reference_arrays[0][: steps + 1], out=error)
         # the loops' test at every step and at the final state (abs(e) ≤ b, z + ż finite)
-        fine = np.abs(error) <= bound
-        fine &= np.isfinite(z + z_dot)
+        fine = np.isfinite(np.add(z, z_dot, out=spare))
+        fine &= np.abs(error, out=spare) <= bound
     rows = int(fine.argmin()) if not fine.all() else steps + 1  # records before a divergence
     diverged = rows <= n_steps
     divergence_time = rows * plant_step if diverged else math.nan
     kept = min(rows, n_steps)  # loop steps recorded: the last record is the final state
     final = not diverged
-    error = error[:kept]
-    rate = z_dot[:kept] - reference_arrays[1][:kept]
-    command = command[:kept]
+    signal = recorded[:kept]
     if code == 1:
         # the integral's running sum from 0.0, as the loop's (0.0 + x, not x, first)
-        kp, ki, kd, dt, hover = values[:5]
-        signal = np.empty(kept + 1)
-        signal[0] = 0.0
-        np.multiply(ki * dt, error, out=signal[1:])
-        np.cumsum(signal, out=signal)
-        signal = signal[1:]
+        ki, dt = values[1], values[3]
+        spare[0] = 0.0
+        np.multiply(ki * dt, error[:kept], out=spare[1 : kept + 1])
+        np.cumsum(spare[: kept + 1], out=spare[: kept + 1])
+        signal[:] = spare[1 : kept + 1]
         controller._integral = float(signal[-1]) if kept else 0.0
     else:
-        signal = rate + values[2] * error
+        # s = (ż − ż_d) + c·e
+        np.subtract(z_dot[:kept], reference_arrays[1][:kept], out=signal)
+        np.add(signal, np.multiply(values[2], error[:kept], out=spare[:kept]), out=signal)
         controller._s = float(signal[-1]) if kept else 0.0
+    command = command[:kept]
     # the loop's running sum (sequential, as cumsum) and maximum over the control steps
-    variation = float(np.cumsum(np.abs(np.diff(command)))[-1]) if kept > 1 else 0.0
+    variation = 0.0
+    if kept > 1:
+        steps_u1 = np.subtract(command[1:], command[:-1], out=spare[: kept - 1])
+        variation = float(np.cumsum(np.abs(steps_u1, out=steps_u1), out=steps_u1)[-1])
     peak = float(command.max()) if kept else -math.inf
-    n_rec = n_steps + 1
-    # empty, then every entry written once: np.full would write each twice
-    state = np.empty((n_rec, 2))
-    state[:rows, 0] = z[:rows]
-    state[:rows, 1] = z_dot[:rows]
-    u1_commanded = np.empty(n_rec)
     u1_commanded[:kept] = command
-    recorded = np.empty(n_rec)
-    recorded[:kept] = signal
     if final:
         # the last record holds the final state with the last sample's command and signal
         u1_commanded[kept] = command[-1]
         recorded[kept] = signal[-1]
+    del scratch, acceleration, sums, error, spare  # the scratch block back to the pool
     state[rows:] = math.nan
     u1_commanded[rows:] = math.nan
     recorded[rows:] = math.nan
-    inputs = np.empty((n_rec, 4))
+    inputs[:rows] = 0.0  # whole rows, then U1: a contiguous fill is cheaper than three columns
     inputs[:rows, 0] = u1_commanded[:rows]
-    inputs[:rows, 1:] = 0.0
     inputs[rows:] = math.nan
     signals = {signal_name: recorded} if signal_name is not None and kept else {}
     return {

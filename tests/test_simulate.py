@@ -784,6 +784,29 @@ def test_lean_loop_stops_a_run_out_of_the_band_at_its_next_look(law):
 
 
 @pytest.mark.parametrize("make", [lambda: PID(P), lambda: SMC(P, switching="tanh")])
+def test_a_held_lean_result_is_never_written_over_and_a_dropped_one_is_reused(make, monkeypatch):
+    # The lean path computes in pooled blocks (compiled._RECORD_POOL): a block whose arrays
+    # someone still holds is never handed out again; a dropped one is, for the next run.
+    from quadanalysis import compiled
+
+    monkeypatch.setattr(compiled, "_RECORD_POOL", compiled._RecordPool())
+    first = simulate(make(), Step(final=-1.0), 2.0, jit=False)
+    kept, z_view = first.state.copy(), first.z
+    del first
+    second = simulate(make(), Step(final=-3.0), 2.0, jit=False)
+    assert not np.shares_memory(second.state, z_view)
+    np.testing.assert_array_equal(z_view, kept[:, 0])
+    address = second.state.ctypes.data
+    del second
+    third = simulate(make(), Step(final=-2.0), 2.0, jit=False)
+    assert third.state.ctypes.data == address
+    import quadanalysis.simulate as engine
+
+    monkeypatch.setattr(engine, "_LEAN_LOOP", False)
+    _assert_identical(third, simulate(make(), Step(final=-2.0), 2.0, jit=False))
+
+
+@pytest.mark.parametrize("make", [lambda: PID(P), lambda: SMC(P, switching="tanh")])
 def test_a_run_shorter_than_half_a_plant_step_is_one_sample_on_every_path(make, monkeypatch):
     import quadanalysis.simulate as engine
 
