@@ -36,6 +36,7 @@ import numpy as np
 
 from quadanalysis import compiled
 from quadanalysis import model as _model
+from quadanalysis.budget import guard_simulation
 from quadanalysis.compiled import online
 from quadanalysis.controllers.base import AltitudeController
 from quadanalysis.model import HOVER_STATE_NAMES, STATE_NAMES, Z_DOT_INDEX, Z_INDEX, full_rhs
@@ -601,8 +602,7 @@ def simulate(
         raise SimulationError(f"metrics={metrics!r} is invalid: must be True or False")
     if jit is not None and not isinstance(jit, bool):
         raise SimulationError(f"jit={jit!r} is invalid: must be None, True or False")
-    from quadanalysis.budget import guard_simulation  # before anything is allocated
-
+    # before anything is allocated
     # only the recorded runs keep traces (a metrics-only batch keeps none)
     kept = batch_size if record_rows is None else max(1, len(record_rows))
     guard_simulation(n_steps, rec_ratio, kept, n_states,

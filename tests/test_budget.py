@@ -82,11 +82,14 @@ def test_estimates_scale_with_duration_plant_step_and_samples():
 
 
 def test_a_single_run_estimate_is_near_its_real_peak(monkeypatch):
+    import quadanalysis.simulate as engine
     from quadanalysis.runs import Runner
 
     # the Python engine's records are the larger (and tracemalloc sees them; the compiled
-    # kernels allocate outside its view): the estimate is made for them
+    # kernels allocate outside its view): the estimate is made for them, on its generic loop
+    # (the laws the kernels cover take leaner float loops, a quarter of this at most)
     monkeypatch.setenv("QUADANALYSIS_JIT", "0")
+    monkeypatch.setattr(engine, "_FLOAT_LOOP", False)
     runner = Runner(DEFAULTS)
     estimate = estimate_command("simulate", DEFAULTS, controller="pid", duration=10.0)
     tracemalloc.start()

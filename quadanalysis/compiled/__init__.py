@@ -131,11 +131,10 @@ def law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | N
 
     None when it does not (then the pure-Python engine runs).
     """
-    from quadanalysis.simulate import HoverPlant
-
-    if type(plant) is not HoverPlant:
+    classes = _CLASSES or _classes()
+    if type(plant) is not classes[0]:
         return None
-    spec = _law_spec(controller, plant)
+    spec = _law_spec(controller, plant, classes)
     if spec is None:
         return None
     code, values, width, signal = spec
@@ -144,11 +143,25 @@ def law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | N
     return code, par, width, signal
 
 
-def _law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | None] | None:
+#: (HoverPlant, PID, SMC, OpenLoop) once first needed: imported here they would be a cycle,
+#: and imported on every call they cost, cold, a twentieth of a compiled 20 s run.
+_CLASSES: tuple = ()
+
+
+def _classes() -> tuple:
+    global _CLASSES
     from quadanalysis.controllers.pid import PID
     from quadanalysis.controllers.smc import SMC
-    from quadanalysis.simulate import OpenLoop
+    from quadanalysis.simulate import HoverPlant, OpenLoop
 
+    _CLASSES = (HoverPlant, PID, SMC, OpenLoop)
+    return _CLASSES
+
+
+def _law_spec(
+    controller: Any, plant: Any, classes: tuple = ()
+) -> tuple[int, np.ndarray, int, str | None] | None:
+    _, PID, SMC, OpenLoop = classes or _CLASSES or _classes()  # noqa: N806 - the classes
     kind = type(controller)
     if kind is PID:
         c = controller
@@ -187,7 +200,9 @@ def _threaded(n_runs: int, n_steps: int) -> bool:
 def _mass(plant: Any, n_runs: int) -> np.ndarray | None:
     mass = np.asarray(plant.mass, dtype=float)
     if mass.ndim == 0:
-        return np.full(n_runs, float(mass))
+        out = np.empty(n_runs)
+        out[:] = float(mass)
+        return out
     if mass.shape == (n_runs,):
         return np.ascontiguousarray(mass)
     return None
@@ -294,7 +309,10 @@ def run_hover(
         return None
     kernels = _kernels()
     code, par, width, signal_name = spec
-    x = np.array(np.broadcast_to(x0, (n, 2)), dtype=float)
+    # plain allocations and fills: np.broadcast_to and np.full are Python-level layers that
+    # cost, cold, a tenth of a compiled 20 s run between them
+    x = np.empty((n, 2))
+    x[:] = x0
     held = np.zeros((n, 2))
     held[:, 1] = math.nan
     acc = np.zeros((n, 3))
@@ -302,11 +320,16 @@ def run_hover(
     signal = np.zeros(n)
     law_state = np.zeros((n, width))
     diverged = np.zeros(n, dtype=np.bool_)
-    divergence_time = np.full(n, math.nan)
+    divergence_time = np.empty(n)
+    divergence_time[:] = math.nan
     n_rec = n_steps // rec_ratio + 1
-    index = np.full(n, -1, dtype=np.int64)
-    rows = np.arange(n) if record_rows is None else record_rows
-    index[rows] = np.arange(rows.size)
+    if record_rows is None:
+        rows = index = np.arange(n, dtype=np.int64)
+    else:
+        rows = record_rows
+        index = np.empty(n, dtype=np.int64)
+        index[:] = -1
+        index[rows] = np.arange(rows.size)
     # The kernel writes every record of a kept run (NaN from a divergence on).
     rec_x, rec_u, rec_cmd, rec_sig = _record_arrays(rows.size, n_rec, signal_name is not None)
     if metric_setup is None:
