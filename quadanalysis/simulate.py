@@ -679,7 +679,7 @@ def simulate(
         )
         run_floats = _run_hover_lean if lean else _run_hover_floats
         extra = (
-            {"reference_arrays": (z_ref, z_ref_dot)}
+            {"reference_arrays": (z_ref, z_ref_dot, ref_ctrl[:, 2])}
             if lean
             else {"ctrl_ratio": ctrl_ratio, "rec_ratio": rec_ratio, "limits": limits}
         )
@@ -1025,7 +1025,7 @@ _LEAN_CHUNK = 1024
 _LEAN_LOOPS: dict[tuple, Any] = {}
 
 
-def _lean_loop(law: str, switch: float):
+def _lean_loop(law: str, switch: float, still: bool = False):
     """The float loop of a run sampled and recorded every plant step without thrust limits
     (the paper's runs), leaner than :func:`_float_loop`'s: the references by iteration, the
     switching function inline, one record a step (the commanded U1, appended) and no
@@ -1036,12 +1036,21 @@ def _lean_loop(law: str, switch: float):
     whatever the floats become (overflow gives ±inf, then NaN, and never raises in these
     operations), so it only looks at the state once every :data:`_LEAN_CHUNK` steps, to stop
     a run that has gone out of the band instead of finishing it for nothing.
+
+    ``still``: the reference's ż_d (and for the SMC z̈_d) are +0.0 at every step (a set
+    point: the steps and holds of the paper's runs). x − (+0.0) is x for every float (−0.0
+    and NaN included), so the loop leaves those subtractions out and walks z_d alone; the
+    same numbers to the bit.
     """
-    key = (law, switch)
+    key = (law, switch, still)
     loop = _LEAN_LOOPS.get(key)
     if loop is not None:
         return loop
     law_code = _LEAN_LAWS[law].replace("SWITCH", _LEAN_SWITCH.get(switch, ""))
+    if still:
+        law_code = law_code.replace("(z_dot - z_d_dot)", "z_dot")
+        law_code = law_code.replace("z_dot - z_d_dot", "z_dot").replace(" - z_d_ddot", "")
+        assert "z_d_dot" not in law_code and "z_d_ddot" not in law_code
     body = (
         law_code.strip("\n")
         + "\nu1s.append(u1)\n"  # the method call: 3.11 specialises list.append called so
@@ -1049,8 +1058,12 @@ def _lean_loop(law: str, switch: float):
         "z, z_dot = z + h * z_dot + half_h2 * acceleration, z_dot + h * acceleration\n"
     )
     # the PID reads no z̈_d: one list fewer to walk
-    references = "z_d, z_d_dot" if law == "pid-plain" else "z_d, z_d_dot, z_d_ddot"
-    lists = "z_refs, z_ref_dots" if law == "pid-plain" else "z_refs, z_ref_dots, z_ref_ddots"
+    if still:
+        references, lists = "z_d", "z_refs"
+    elif law == "pid-plain":
+        references, lists = "z_d, z_d_dot", "zip(z_refs, z_ref_dots)"
+    else:
+        references, lists = "z_d, z_d_dot, z_d_ddot", "zip(z_refs, z_ref_dots, z_ref_ddots)"
     # −b ≤ e ≤ b and (z + ż)·0 = 0 are abs(e) ≤ b and isfinite(z + ż), NaN included
     look = (
         "error = z - z_refs[len(u1s)]\n"
@@ -1068,9 +1081,14 @@ def _lean_loop(law: str, switch: float):
             "half_h2 = 0.5 * h * h\n"
             "integral = 0.0\n"
             "u1s = []\n"
-            f"steps = islice(zip({lists}), n_steps)\n"
-            f"for _ in range(0, n_steps, {_LEAN_CHUNK}):\n"
-            + _indent(f"for {references} in islice(steps, {_LEAN_CHUNK}):\n", 4)
+            f"steps = iter({lists})\n"
+            # one islice a chunk, of what is left of the run (no islice of the whole run
+            # around it: each layer costs a call a step)
+            f"for start in range(0, n_steps, {_LEAN_CHUNK}):\n"
+            + _indent(
+                f"for {references} in islice(steps, min({_LEAN_CHUNK}, n_steps - start)):\n",
+                4,
+            )
             + _indent(body, 8)
             + _indent(look, 4)
             + "return u1s\n",
@@ -1081,6 +1099,11 @@ def _lean_loop(law: str, switch: float):
     exec(compile(source, f"<lean loop {key}>", "exec"), namespace)  # noqa: S102
     loop = _LEAN_LOOPS[key] = namespace["run"]
     return loop
+
+
+def _all_positive_zero(values: np.ndarray) -> bool:
+    """Whether every entry is +0.0 (bit pattern 0: not −0.0, not NaN)."""
+    return not np.ascontiguousarray(values).view(np.uint64).any()
 
 
 def _run_hover_lean(
@@ -1103,7 +1126,11 @@ def _run_hover_lean(
     """
     code, par, _, signal_name = spec
     values = par.tolist()
-    loop = _lean_loop("pid-plain" if code == 1 else "smc", values[3] if code == 2 else -1.0)
+    still = _all_positive_zero(reference_arrays[1]) and (
+        code == 1 or _all_positive_zero(reference_arrays[2])
+    )
+    law = "pid-plain" if code == 1 else "smc"
+    loop = _lean_loop(law, values[3] if code == 2 else -1.0, still)
     z_refs, z_ref_dots, z_ref_ddots = references
     z0, z_dot0 = (float(v) for v in x0)
     m, g, h = float(plant.mass), float(plant.g), plant_step

@@ -760,6 +760,39 @@ def test_lean_loop_is_the_float_loop_exactly_for_any_law_vehicle_and_start(
     _assert_identical(lean, float_loop)
 
 
+def test_only_a_reference_at_rest_to_the_bit_takes_the_still_lean_loop(monkeypatch):
+    import quadanalysis.simulate as engine
+
+    assert engine._all_positive_zero(np.zeros(5))
+    for values in ([0.0, -0.0], [0.0, math.nan], [0.0, 1e-300], [0.0, math.inf]):
+        assert not engine._all_positive_zero(np.array(values))
+    assert engine._all_positive_zero(np.zeros((4, 3))[:, 1])  # a column of the table
+
+    def at_rest(sign):
+        def reference(t):
+            t = np.asarray(t, dtype=float)
+            return np.full_like(t, -1.0), np.full_like(t, sign * 0.0), np.zeros_like(t)
+
+        return reference
+
+    for make, law in ((lambda: PID(P), "pid-plain"), (lambda: SMC(P, switching="tanh"), "smc")):
+        switch = 2.0 if law == "smc" else -1.0
+        runs = {}
+        for sign in (1.0, -1.0):
+            monkeypatch.setattr(engine, "_LEAN_LOOPS", {})
+            runs[sign] = simulate(make(), at_rest(sign), 2.0, jit=False, x0=(-1.0, -0.0))
+            # +0.0 takes the still loop; -0.0 does not (x - (-0.0) is +0.0 for x = -0.0)
+            assert list(engine._LEAN_LOOPS) == [(law, switch, sign > 0)]
+        monkeypatch.setattr(engine, "_LEAN_LOOP", False)
+        for sign, lean in runs.items():
+            slow = simulate(make(), at_rest(sign), 2.0, jit=False, x0=(-1.0, -0.0))
+            _assert_identical(lean, slow)
+        monkeypatch.setattr(engine, "_LEAN_LOOP", True)
+    monkeypatch.setattr(engine, "_LEAN_LOOPS", {})
+    assert simulate(SMC(P, switching="tanh"), Step(final=-1.0), 0.5, jit=False).engine == "python"
+    assert ("smc", 2.0, True) in engine._LEAN_LOOPS  # a step is at rest: the still loop
+
+
 @pytest.mark.parametrize("law", ["pid-plain", "smc"])
 def test_lean_loop_stops_a_run_out_of_the_band_at_its_next_look(law):
     import quadanalysis.simulate as engine
