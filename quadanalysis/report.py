@@ -348,23 +348,23 @@ class _FigureRendering:
                     del self.images[key]
         self.svg_later.clear()
 
+    def _wait(self, key: str) -> None:
+        """Take figure ``key``'s files from its worker (marking it failed if it failed)."""
+        try:
+            self.images[key] = self.pending.pop(key).result()
+        except Exception as error:
+            self.entries[key].update(status="failed", error=error_text(error), files={})
+
     def png(self, key: str) -> bytes:
         """Figure ``key``'s PNG, waiting for its worker if need be (KeyError if it failed)."""
         if key in self.pending:
-            try:
-                self.images[key] = self.pending.pop(key).result()
-            except Exception as error:
-                self.entries[key].update(status="failed", error=error_text(error), files={})
+            self._wait(key)
         return self.images[key]["png"]
 
     def finish(self, order: list[str]) -> tuple[dict[str, Any], dict[str, dict[str, bytes]]]:
         self.send_svgs()
-        for key, future in self.pending.items():
-            try:
-                self.images[key] = future.result()
-            except Exception as error:
-                self.entries[key].update(status="failed", error=error_text(error), files={})
-        self.pending.clear()
+        for key in list(self.pending):
+            self._wait(key)
         for key, table in self.tables.items():
             if key in self.images:
                 self.images[key]["csv"] = table

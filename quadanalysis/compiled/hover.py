@@ -540,6 +540,8 @@ def _smc_tanh_range(
             sig = s
             s0 = s
         if recorded:
+            # The record block is written out in each kernel, as in hover_runs: a shared
+            # inline helper for it made this kernel twice as slow (0.72 -> 1.43 ms a run).
             if row >= 0:
                 rec_x[row, r, 0] = z
                 rec_x[row, r, 1] = z_dot
