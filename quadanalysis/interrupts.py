@@ -251,6 +251,8 @@ REPORT_WORKER_MODULES: tuple[str, ...] = (
     "quadanalysis.report",
     "quadanalysis.sensitivity",
     "numba",
+    # last: loads the kernels and freezes the heap of all the above
+    "quadanalysis.report_worker",
 )
 
 

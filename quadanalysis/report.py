@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from quadanalysis import formatting
+from quadanalysis.collector import tuned_for_build
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.figures.study_figures import (
     FIGURE_MANIFEST,
@@ -980,7 +981,8 @@ def build_report(
     formats = _validate_formats(formats)
     target = OutputDirectory(out_dir)  # checked before any work
     try:
-        with target.staging() as stage:  # created now: the probe that the parent is writable
+        # the staging directory is created now: the probe that the parent is writable
+        with tuned_for_build(), target.staging() as stage:
             collected = collect_pending(config, progress, lay_out="pdf" in formats)
             results, figures, html, pdf_bytes, pdf_error = _render(collected, formats, progress)
             _call(progress, "write files")

@@ -1311,11 +1311,13 @@ def hover_runs_parallel(
         )
 
 
-def warm_up() -> None:
+def warm_up(threaded: bool = True) -> None:
     """Compile (or load from the cache) every kernel with the argument types the engine uses.
 
-    The threaded kernel too: compiling it (some 10 s) inside the first big batch of a
-    process would land in that batch's time; loading it from the cache costs ~0.1 s.
+    The threaded kernel too, unless ``threaded`` is False: compiling it (some 10 s) inside the
+    first big batch of a process would land in that batch's time; loading it from the cache
+    costs ~0.1 s. (A process that forks workers loads only the serial kernel: loading the
+    threaded one starts numba's thread pool, which a forked child cannot use.)
     """
     empty3 = np.zeros((0, 1, 2))
     refs = np.zeros((2, 3))
@@ -1357,5 +1359,6 @@ def warm_up() -> None:
             np.zeros(N_PARAMETER_SLOTS),
             np.zeros((1, N_METRIC_SLOTS)),
         )
-    # Same argument types; compile() loads it without running it (no thread pool started).
-    hover_runs_parallel.compile(hover_runs.signatures[0])
+    if threaded:
+        # Same argument types; compile() loads it without running it.
+        hover_runs_parallel.compile(hover_runs.signatures[0])
