@@ -16,9 +16,11 @@ Two ways to the same bytes:
 from __future__ import annotations
 
 import base64
+import functools
 import io
 import os
 import re
+import zlib
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
@@ -308,15 +310,32 @@ def render_pdf(html: str) -> bytes:
         return document.write_pdf()
 
 
+def _png_chunk(kind: bytes, body: bytes) -> bytes:
+    return (len(body).to_bytes(4, "big") + kind + body
+            + zlib.crc32(kind + body).to_bytes(4, "big"))  # fmt: skip
+
+
+@functools.lru_cache(maxsize=16)
+def _white_pixel_data(width: int, height: int) -> bytes:
+    """The IDAT body of a white 8-bit RGB image: each row filter 0 then white pixels. The
+    report's figures come in a few sizes; compressing a full-page figure's 2 MB of pixels
+    took about 20 ms, once per figure before this was kept per size."""
+    row = b"\x00" + b"\xff" * (3 * width)
+    return zlib.compress(row * height, 1)
+
+
 def _placeholder_png(size: tuple[int, int], token: str) -> bytes:
     """A white 8-bit RGB PNG of ``size`` pixels whose tEXt chunk names ``token``."""
-    from PIL import Image, PngImagePlugin
-
-    info = PngImagePlugin.PngInfo()
-    info.add_text(_PLACEHOLDER_KEY, token)
-    out = io.BytesIO()
-    Image.new("RGB", size, "white").save(out, format="png", pnginfo=info, compress_level=1)
-    return out.getvalue()
+    width, height = (int(v) for v in size)
+    header = width.to_bytes(4, "big") + height.to_bytes(4, "big") + bytes((8, _PNG_RGB, 0, 0, 0))
+    text = _PLACEHOLDER_KEY.encode("latin-1") + b"\x00" + token.encode("latin-1")
+    return b"".join((
+        _PNG_SIGNATURE,
+        _png_chunk(b"IHDR", header),
+        _png_chunk(b"tEXt", text),
+        _png_chunk(b"IDAT", _white_pixel_data(width, height)),
+        _png_chunk(b"IEND", b""),
+    ))  # fmt: skip
 
 
 class PDFLayout:

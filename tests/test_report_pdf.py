@@ -118,3 +118,27 @@ def test_png_size_of_reads_the_header_only():
     assert png_size_of(b"not a png") is None
     png = figure_png(_figure(2.0, 1.0))
     assert png_size_of(png[:24]) == (300, 150)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    width=st.integers(1, 1400),
+    height=st.integers(1, 1000),
+    token=st.text("abc-0123", min_size=1, max_size=12),
+)
+def test_a_placeholder_is_a_white_rgb_png_of_its_size_naming_its_figure(width, height, token):
+    import io
+
+    from PIL import Image
+
+    from quadanalysis.report_pdf import _PLACEHOLDER_KEY, _placeholder_png, png_pixel_data
+
+    data = _placeholder_png((width, height), token)
+    assert png_size_of(data) == (width, height)
+    image = Image.open(io.BytesIO(data))
+    assert image.info[_PLACEHOLDER_KEY] == token
+    image.load()  # the CRCs and the pixel data are valid
+    assert image.mode == "RGB" and image.size == (width, height)
+    assert np.asarray(image).min() == 255
+    # what the PDF would embed of it as it is (the pixel data of an 8-bit RGB PNG)
+    assert png_pixel_data(data) is not None
