@@ -15,8 +15,10 @@ from __future__ import annotations
 import base64
 import concurrent.futures
 import copy
+import functools
 import math
 import os
+import pickle
 import re
 import threading
 from collections.abc import Callable, Iterable
@@ -688,11 +690,44 @@ def templates_dir() -> Path:
     return Path(__file__).resolve().parent.parent / "templates"
 
 
-def _environment():
+@functools.lru_cache(maxsize=4)
+def _template_cache(directory: str | None = None) -> Any:
+    """jinja2's compiled templates kept between processes, or None where that cannot be.
+
+    Compiling the report's 19 templates was about 0.4 s of every build's main process; jinja2
+    keys each compiled template by the checksum of its source (and its own and Python's
+    versions), so an edited template is compiled again, never taken stale. The directory is
+    jinja2's default, one per user in the temporary directory with only its owner allowed
+    in. A cache that cannot be read or written is passed over: the template is compiled, as
+    without one.
+    """
+    import jinja2
+
+    class TemplateCache(jinja2.FileSystemBytecodeCache):
+        def load_bytecode(self, bucket: Any) -> None:
+            try:
+                super().load_bytecode(bucket)
+            except (OSError, EOFError, ValueError, TypeError, pickle.UnpicklingError):  # corrupt
+                bucket.reset()
+
+        def dump_bytecode(self, bucket: Any) -> None:
+            try:
+                super().dump_bytecode(bucket)
+            except OSError:
+                pass
+
+    try:
+        return TemplateCache(directory)
+    except (OSError, RuntimeError):  # no safe temporary directory
+        return None
+
+
+def _environment(template_cache: Any = None):
     import jinja2
 
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
+        bytecode_cache=template_cache if template_cache is not None else _template_cache(),
         autoescape=jinja2.select_autoescape(
             enabled_extensions=("html", "j2", "htm"), default_for_string=True, default=True
         ),

@@ -367,3 +367,43 @@ def test_a_figure_to_render_here_goes_to_a_free_worker():
         future.result(timeout=30)
     tracked.shutdown()
     assert tracked.running() == 0
+
+
+# ---------------------------------------------------------------- compiled templates kept
+
+
+def test_a_template_edited_after_it_was_cached_renders_as_edited(tmp_path, monkeypatch):
+    import quadanalysis.report as report
+
+    templates = tmp_path / "templates"
+    templates.mkdir()
+    (templates / "t.html.j2").write_text("first {{ x }}")
+    monkeypatch.setattr(report, "templates_dir", lambda: templates)
+    (tmp_path / "cache").mkdir()
+    cache = report._template_cache.__wrapped__(str(tmp_path / "cache"))
+    assert report._environment(cache).get_template("t.html.j2").render(x=1) == "first 1"
+    assert len(list((tmp_path / "cache").iterdir())) == 1  # compiled and kept
+    (templates / "t.html.j2").write_text("second {{ x }}")
+    # a new process's environment (a new one here): the kept code of the old source unused
+    assert report._environment(cache).get_template("t.html.j2").render(x=2) == "second 2"
+
+
+def test_a_corrupt_or_unwritable_cache_is_passed_over(tmp_path, monkeypatch):
+    import quadanalysis.report as report
+
+    templates = tmp_path / "templates"
+    templates.mkdir()
+    (templates / "t.html.j2").write_text("value {{ x }}")
+    monkeypatch.setattr(report, "templates_dir", lambda: templates)
+    directory = tmp_path / "cache"
+    directory.mkdir()
+    cache = report._template_cache.__wrapped__(str(directory))
+    report._environment(cache).get_template("t.html.j2")
+    (kept,) = directory.iterdir()
+    kept.write_bytes(kept.read_bytes()[:40])  # cut short: marshal cannot read it
+    assert report._environment(cache).get_template("t.html.j2").render(x=3) == "value 3"
+    # a cache where nothing can be read or written (its directory is a file)
+    blocked = tmp_path / "not-a-directory"
+    blocked.write_text("")
+    cache = report._template_cache.__wrapped__(str(blocked))
+    assert report._environment(cache).get_template("t.html.j2").render(x=4) == "value 4"
