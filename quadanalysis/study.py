@@ -510,6 +510,12 @@ def robustness_part_job(settings: Settings, part: str) -> dict[str, Any]:
     return campaign_part(settings, part)
 
 
+def stability_job(settings: Settings) -> StabilityEvidence:
+    """The stability evidence of the study's controllers (picklable: runs in a worker process,
+    with controllers built from ``settings`` as the study's own runner builds them)."""
+    return stability_evidence(runner=Runner(settings))
+
+
 def crosscheck_job(settings: Settings) -> dict[str, Any]:
     """The independent cross-check against RotorPy (picklable: runs in a worker process)."""
     from quadanalysis.xval import cross_check
@@ -584,8 +590,8 @@ def run_study(
     progress : callable(str), optional
         Called with a step name before each step that takes more than a moment.
     executor : concurrent.futures.Executor, optional
-        Runs the robustness campaign beside the rest (a process pool); default: in this
-        process, after the rest.
+        Runs the stability evidence (unless ``runner`` is given), the robustness campaign and
+        the sensitivity variants beside the rest (a process pool); default: in this process.
     runner : Runner, optional
         Builds the controllers and runs (default: a new one; pass one to share or inspect it).
     before_robustness : callable(Study), optional
@@ -596,6 +602,9 @@ def run_study(
     -------
     Study
     """
+    # a runner of the caller's own may build other controllers than the settings say: its
+    # stability evidence is then computed here, with it
+    stability_elsewhere = executor is not None and runner is None
     runner = runner if runner is not None else Runner(settings)
     sections: dict[str, dict[str, Any]] = {}
 
@@ -615,6 +624,9 @@ def run_study(
     include_robustness = settings.report.robustness
     # [report] campaign: a finished campaign read from its checkpoint, not computed here
     stored_campaign = include_robustness and settings.report.campaign is not None
+    # first in the workers' queue: a worker is done with it (about 1 s) before this process,
+    # which runs the scenarios meanwhile, needs it; the campaign then starts a little later
+    stability_pending = executor.submit(stability_job, settings) if stability_elsewhere else None
     pending = None
     if include_robustness and executor is not None and not stored_campaign:
         # the campaign's two independent parts run side by side on the workers
@@ -679,7 +691,11 @@ def run_study(
     say("stability evidence")
 
     def analyse() -> tuple[StabilityEvidence, dict[str, Any]]:
-        evidence = stability_evidence(runner=runner)
+        evidence = (
+            stability_pending.result()
+            if stability_pending is not None
+            else stability_evidence(runner=runner)
+        )
         return evidence, evidence.to_dict()
 
     evidence, stability_data = part("stability", analyse, (None, None))

@@ -3,6 +3,7 @@ setting, each analysis run once, results.json against its schema."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import copy
 import json
 from pathlib import Path
@@ -162,3 +163,53 @@ def test_paper_figures_stay_the_papers_three(results):
         assert results["figures"][f"{name}-trapezoid"]["status"] == "ok"
     labels = [f["label"] for f in results["figures"].values()]
     assert len(labels) == len(set(labels))
+
+
+class _Recording(concurrent.futures.Executor):
+    """Runs what is submitted at once, here (no threads: the warnings filters the analyses
+    set are process-wide), and records it, in order."""
+
+    def __init__(self) -> None:
+        self.submitted: list[str] = []
+
+    def submit(self, fn, /, *args, **kwargs):
+        self.submitted.append(fn.__name__)
+        future = concurrent.futures.Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as error:  # noqa: BLE001 - handed over as a worker's would be
+            future.set_exception(error)
+        return future
+
+
+def test_with_workers_the_stability_evidence_is_computed_there_first_and_is_the_same(
+    counted_study,
+):
+    settings = parse_settings(NO_ROBUSTNESS)
+    with _Recording() as pool:
+        study = run_study(settings, executor=pool)
+    # first in the queue, so that a worker has it before the scenarios here are done
+    assert pool.submitted[0] == "stability_job"
+    assert pool.submitted.count("stability_job") == 1
+    assert study.sections["stability"]["status"] == "ok"
+    here = counted_study["study"]
+    assert dumps_strict(study.stability_data) == dumps_strict(here.stability_data)
+
+
+def test_a_callers_runner_is_the_one_the_stability_evidence_analyses(monkeypatch):
+    settings = parse_settings(NO_ROBUSTNESS)
+    runner = Runner(settings)
+    used = []
+    real_analyse = registry.ControllerSpec.analyse
+
+    def recording(self, on):
+        used.append(on)
+        return real_analyse(self, on)
+
+    monkeypatch.setattr(registry.ControllerSpec, "analyse", recording)
+    with _Recording() as pool:
+        study = run_study(settings, executor=pool, runner=runner)
+    assert "stability_job" not in pool.submitted
+    assert study.sections["stability"]["status"] == "ok"
+    # the study's analyses ran on the caller's runner (the sensitivity variants on their own)
+    assert sum(1 for on in used if on is runner) == sum(1 for s in REGISTRY.values() if s.analyser)
