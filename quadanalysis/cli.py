@@ -794,6 +794,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     appear with an error or under ``--quiet`` / ``--json``; otherwise they are listed after
     the output, one line each.
     """
+    _one_blas_thread()
     from quadanalysis.interrupts import Interrupted, handle_signals
 
     caught: list[warnings.WarningMessage] = []
@@ -817,6 +818,27 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool cut off by `head`
+
+#: The BLAS thread count of the commands (and of the worker processes they start) unless the
+#: environment sets one.
+BLAS_THREADS = "1"
+
+
+def _one_blas_thread() -> None:
+    """Run numpy's and scipy's BLAS (OpenBLAS) on one thread unless ``OPENBLAS_NUM_THREADS``
+    says otherwise.
+
+    The commands' linear algebra is on matrices of a few rows (state-space models, MPC and LQR
+    designs, margins, the stability bounds' matrix exponentials), where a second BLAS thread
+    only adds waiting for it, and the report and the campaigns already run one process per
+    core: a 3×3 ``scipy.linalg.expm`` took 11.8 ms with OpenBLAS's default two threads on the
+    loaded 2-core machine and 0.055 ms with one (the report's files byte-identical either
+    way). Read by OpenBLAS when numpy loads it, so set only if numpy is not loaded yet (the
+    command called in a process that has it keeps what it has). numba's threads
+    (``NUMBA_NUM_THREADS``) are not affected.
+    """
+    if "numpy" not in sys.modules:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS)
 
 
 def _run(argv: Sequence[str] | None) -> tuple[int, bool]:

@@ -621,3 +621,48 @@ def test_the_readme_shows_every_option_and_listing() -> None:
         assert needle in section, needle
     robustness = [line for line in section.splitlines() if "quadanalysis robustness" in line]
     assert "--quiet" in robustness[0]
+
+
+_BLAS_PROBE = (
+    "import os, sys\n"
+    "from quadanalysis.cli import main\n"
+    "status = main(['list', 'presets'])\n"
+    "import numpy\n"
+    "numpy.dot(numpy.ones((64, 64)), numpy.ones((64, 64)))  # the BLAS loaded and used\n"
+    "tasks = len(os.listdir('/proc/self/task')) if os.path.isdir('/proc/self/task') else -1\n"
+    "print(os.environ.get('OPENBLAS_NUM_THREADS'), tasks, file=sys.stderr)\n"
+)
+
+
+def _blas_probe(env_value: str | None) -> tuple[str, int]:
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if env_value is not None:
+        env["OPENBLAS_NUM_THREADS"] = env_value
+    done = subprocess.run([sys.executable, "-c", _BLAS_PROBE], capture_output=True, text=True,
+                          env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    value, tasks = done.stderr.strip().splitlines()[-1].split()
+    return value, int(tasks)
+
+
+def test_the_commands_run_their_blas_on_one_thread_unless_told_otherwise() -> None:
+    value, tasks = _blas_probe(None)
+    assert value == "1"
+    if tasks >= 0:  # Linux: OpenBLAS started no thread of its own
+        assert tasks == 1
+    value, tasks = _blas_probe("2")  # the user's own setting is kept
+    assert value == "2"
+    if tasks >= 0:
+        assert tasks >= 2
+
+
+def test_a_process_with_numpy_loaded_keeps_its_blas_threads(monkeypatch, capsys) -> None:
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    assert main(["list", "presets"]) == 0
+    import os
+
+    # numpy was loaded here before: setting the variable now would change nothing but the
+    # environment of the processes started later
+    assert "OPENBLAS_NUM_THREADS" not in os.environ
