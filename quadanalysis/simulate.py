@@ -647,7 +647,12 @@ def simulate(
     recorded = None
     spec = compiled.law_spec(controller, plant)
     if compiled.enabled(jit):
-        if spec is not None:
+        if spec is not None and batch_size is None and metric_setup is None:
+            recorded = compiled.run_hover_single(
+                spec, controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio,
+                record_step, ref_ctrl, limits, float(divergence_bound),
+            )  # fmt: skip
+        elif spec is not None:
             recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
         elif type(plant) is HoverPlant:
             if ctrl_ratio >= compiled.HELD_MIN_RATIO:

@@ -357,3 +357,71 @@ def test_the_kernels_tanh_of_a_ratio_is_libm_s_to_1e_15():
         ours = np.array([_tanh_of_ratio(float(v), 2.0 / phi) for v in s])
         assert np.max(np.abs(ours - np.tanh(s / phi))) <= 1e-15
     assert math.isnan(_tanh_of_ratio(math.nan, 20.0))
+
+
+SINGLE_CASES = {
+    "every step": {},
+    "limits, recorded every 5 ms, from a kick": {
+        "saturate": True,
+        "record_step": 0.005,
+        "x0": (0.5, -2.0),
+    },
+    "diverges": {"x0": (0.0, 5000.0)},
+    "diverges at the start": {"x0": (150.0, 0.0)},
+    "overflows": {"plant_mass": 1e-5, "divergence_bound": math.inf},
+}
+
+
+def _bits(value):
+    return np.asarray(value, dtype=float).view(np.int64)
+
+
+@pytest.mark.parametrize("case", sorted(SINGLE_CASES))
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_the_single_run_entry_equals_the_general_kernel_bit_for_bit(law, case, monkeypatch):
+    # simulate() runs one run through compiled.run_hover_single (hover.hover_single: three
+    # array arguments); routed instead through run_hover (hover_runs, 34 arguments), every
+    # number of the result and the law state left behind must be the same bits.
+    p = QuadParams.preset("os4")
+    options = dict(SINGLE_CASES[case])
+    if "plant_mass" in options:
+        options["plant"] = HoverPlant(p, mass=options.pop("plant_mass") * p.m)
+    reference, duration = SCENARIOS["trapezoid"]
+    calls = []
+    entry = compiled.run_hover_single
+
+    def counted(*args):
+        calls.append(args)
+        return entry(*args)
+
+    monkeypatch.setattr(compiled, "run_hover_single", counted)
+    fast = simulate(LAWS[law](p), reference, 2.0, jit=True, **options)
+    assert fast.engine == "compiled" and len(calls) == 1
+    spec, controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step = calls[0][
+        :9
+    ]
+    references, limits, bound = calls[0][9:]
+    general_law = LAWS[law](p)
+    general_law.reset()
+    general = compiled.run_hover(
+        spec=compiled.law_spec(general_law, plant), controller=general_law, plant=plant,
+        x0=x0, batch_size=None, n_steps=n_steps, plant_step=plant_step, ctrl_ratio=ctrl_ratio,
+        rec_ratio=rec_ratio, record_step=record_step, references=references, limits=limits,
+        bound=bound, progress=None, record_rows=None, metric_setup=None,
+    )  # fmt: skip
+    for name in ("state", "u", "u1_commanded"):
+        np.testing.assert_array_equal(_bits(getattr(fast, name)), _bits(general[name]))
+    assert set(fast.signals) == set(general["signals"])
+    for key, values in general["signals"].items():
+        np.testing.assert_array_equal(_bits(fast.signals[key]), _bits(values))
+    for name in ("diverged", "divergence_time", "peak_thrust", "control_total_variation",
+                 "time_at_limit"):  # fmt: skip
+        assert type(getattr(fast, name)) is type(general[name])
+        assert _bits(getattr(fast, name)) == _bits(general[name])
+    for attribute in ("_integral", "_filtered_derivative", "_s"):
+        mine, theirs = getattr(controller, attribute, None), getattr(general_law, attribute, None)
+        assert type(mine) is type(theirs)
+        if mine is not None:
+            assert _bits(mine) == _bits(theirs)
+    if case.startswith("diverges"):
+        assert fast.diverged

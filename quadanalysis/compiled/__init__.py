@@ -49,6 +49,7 @@ __all__ = [
     "enabled",
     "law_spec",
     "run_hover",
+    "run_hover_single",
     "run_hover_held",
     "run_uncertain",
     "warm_up",
@@ -406,6 +407,98 @@ def run_hover(
         single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
         met if metric_on else None,
     )  # fmt: skip
+
+
+def run_hover_single(
+    spec: tuple[int, np.ndarray, int, str | None],
+    controller: Any,
+    plant: Any,
+    x0: np.ndarray,
+    n_steps: int,
+    plant_step: float,
+    ctrl_ratio: int,
+    rec_ratio: int,
+    record_step: float,
+    references: np.ndarray,
+    limits: tuple[float, float] | None,
+    bound: float,
+) -> dict[str, Any] | None:
+    """:func:`run_hover` for one run without online metrics, on the three-array kernel.
+
+    The same run as :func:`run_hover` (the same kernel ranges), with what a single run's
+    call costs around the kernel cut: the scalars go in one float array
+    (:func:`quadanalysis.compiled.hover.hover_single`, 3 arguments where ``hover_runs``
+    takes 34) and the per-run state comes back in it, so no per-run arrays are built.
+
+    Parameters
+    ----------
+    spec : tuple
+        :func:`law_spec` of the pair.
+    controller, plant
+        The law (its state is left as the Python engine leaves it) and a
+        :class:`~quadanalysis.simulate.HoverPlant` with a scalar mass (else None is returned).
+    x0 : ndarray (2,)
+        Initial (z, ż), m and m/s.
+    n_steps, ctrl_ratio, rec_ratio : int
+        Plant steps; plant steps per controller sample and per record.
+    plant_step, record_step : float
+        s.
+    references : ndarray (n_ctrl, 3)
+        (z_d, ż_d, z̈_d) at the controller samples, m, m/s, m/s² (C-contiguous float64).
+    limits : (float, float) or None
+        Thrust limits, N.
+    bound : float
+        Divergence bound on |z − z_d|, m.
+
+    Returns
+    -------
+    dict or None
+        The engine's result dict (as :func:`run_hover`'s for one run).
+    """
+    mass = plant.mass
+    if type(mass) is not float and np.ndim(mass) != 0:
+        return None
+    kernels = _kernels()
+    code, par, _, signal_name = spec
+    if limits is None:
+        limited, low, high, limit_tolerance = 0.0, -math.inf, math.inf, 1e-9
+    else:
+        low, high = limits
+        limited = 1.0
+        limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
+    n_rec = n_steps // rec_ratio + 1
+    has_signal = signal_name is not None
+    block = _RECORD_POOL.take(n_rec * (8 if has_signal else 7))
+    setup = np.empty(kernels.N_SINGLE_SLOTS)  # the outputs are written by the kernel
+    setup[: kernels.H_PAR] = [
+        n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, mass, plant.g, code,
+        limited, low, high, limit_tolerance, bound, has_signal, x0[0], x0[1],
+    ]  # fmt: skip
+    setup[kernels.H_PAR : kernels.H_X] = par
+    kernels.hover_single(setup, references, block)
+    # z, ż, U1, U1 commanded, peak, variation, time at limit, signal, s0..s2, diverged, t
+    out = setup[kernels.H_X :].tolist()
+    if code == 1:
+        controller._integral = out[8]
+        if controller.derivative_filter is not None:
+            controller._filtered_derivative = out[9]
+    elif code == 2:
+        controller._s = out[8]
+    divergence_time = out[12]
+    signals = {}
+    if has_signal and not divergence_time == 0.0:
+        signals = {signal_name: block[7 * n_rec : 8 * n_rec]}
+    return {
+        "state": block[: 2 * n_rec].reshape(n_rec, 2),
+        "u": block[2 * n_rec : 6 * n_rec].reshape(n_rec, 4),
+        "u1_commanded": block[6 * n_rec : 7 * n_rec],
+        "diverged": out[11] != 0.0,
+        "divergence_time": divergence_time,
+        "signals": signals,
+        "peak_thrust": out[4],
+        "control_total_variation": out[5],
+        "time_at_limit": out[6],
+    }
 
 
 def _engine_result(

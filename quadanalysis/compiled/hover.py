@@ -1185,6 +1185,130 @@ def hover_runs(
             )
 
 
+# Slots of the single-run setup array of :func:`hover_single`: what the run is (inputs), then
+# what the kernel writes back (outputs). Integers (step counts, law code, flags) are stored as
+# floats, exact below 2**53.
+(
+    H_N_STEPS,
+    H_STEP,
+    H_CTRL_RATIO,
+    H_REC_RATIO,
+    H_REC_STEP,
+    H_MASS,
+    H_G,
+    H_LAW,
+    H_LIMITED,
+    H_LOW,
+    H_HIGH,
+    H_TOLERANCE,
+    H_BOUND,
+    H_SIGNAL,
+    H_Z0,
+    H_Z_DOT0,
+) = range(16)
+H_PAR = 16  # the law's N_LAW_PARAMETERS parameters
+H_X = H_PAR + N_LAW_PARAMETERS  # out: final z (m), ż (m/s)
+H_HELD = H_X + 2  # out: held U1 and commanded U1 (N)
+H_ACC = H_HELD + 2  # out: peak thrust (N), total variation (N), time at a limit (s)
+H_SIGNAL_OUT = H_ACC + 3  # out: the law's last recorded signal
+H_LAW_STATE = H_SIGNAL_OUT + 1  # out: the law state s0..s2
+H_DIVERGED = H_LAW_STATE + 3  # out: 1.0 if the run diverged
+H_DIVERGENCE_TIME = H_DIVERGED + 1  # out: s, NaN if it did not
+N_SINGLE_SLOTS = H_DIVERGENCE_TIME + 1
+
+
+@njit(**_JIT)
+def hover_single(setup, refs, block):
+    """One run of :func:`hover_runs` from three arrays (no online metrics).
+
+    A compiled call's cost grows with its arguments (numba types and unboxes each one):
+    hover_runs' 34 took a twentieth of a 20 s run. Here ``setup`` (N_SINGLE_SLOTS floats,
+    slots ``H_*``) holds the scalars and receives the final state, accumulators and law
+    state; ``block`` holds the records as :func:`quadanalysis.compiled._record_arrays` lays
+    them out (state (K, 2), inputs (K, 4), command (K), then the signal (K) when
+    ``setup[H_SIGNAL]`` is 1); ``refs`` is (z_d, ż_d, z̈_d) at the controller samples. The
+    run itself is :func:`hover_runs`' (the same ranges, the same operations).
+    """
+    n_steps = int(setup[H_N_STEPS])
+    h = setup[H_STEP]
+    ctrl_ratio = int(setup[H_CTRL_RATIO])
+    rec_ratio = int(setup[H_REC_RATIO])
+    rec_step = setup[H_REC_STEP]
+    law = int(setup[H_LAW])
+    limited = setup[H_LIMITED] != 0.0
+    has_signal = setup[H_SIGNAL] != 0.0
+    n_rec = n_steps // rec_ratio + 1
+    rec_x = block[: 2 * n_rec].reshape((1, n_rec, 2))
+    rec_u = block[2 * n_rec : 6 * n_rec].reshape((1, n_rec, 4))
+    rec_cmd = block[6 * n_rec : 7 * n_rec].reshape((1, n_rec))
+    rec_sig = block[7 * n_rec : (8 if has_signal else 7) * n_rec].reshape(
+        (1 if has_signal else 0, n_rec)
+    )
+    law_par = setup[H_PAR : H_PAR + N_LAW_PARAMETERS]
+    # the per-run arrays of hover_runs as views of setup (written back in place), but for
+    # those of another type
+    x = setup[H_X : H_X + 2].reshape((1, 2))
+    x[0, 0] = setup[H_Z0]
+    x[0, 1] = setup[H_Z_DOT0]
+    held = setup[H_HELD : H_HELD + 2].reshape((1, 2))
+    held[0, 0] = 0.0
+    held[0, 1] = math.nan
+    acc = setup[H_ACC : H_ACC + 3].reshape((1, 3))
+    acc[0, 0] = -math.inf
+    acc[0, 1] = 0.0
+    acc[0, 2] = 0.0
+    signal = setup[H_SIGNAL_OUT : H_SIGNAL_OUT + 1]
+    signal[0] = 0.0
+    law_state = setup[H_LAW_STATE : H_LAW_STATE + 3].reshape((1, 3))
+    law_state[0, 0] = 0.0
+    law_state[0, 1] = 0.0
+    law_state[0, 2] = 0.0
+    diverged = np.zeros(1, dtype=np.bool_)
+    divergence_time = setup[H_DIVERGENCE_TIME : H_DIVERGENCE_TIME + 1]
+    divergence_time[0] = math.nan
+    rec_index = np.zeros(1, dtype=np.int64)
+    z_fine = np.zeros(1)
+    metric_par = np.zeros(N_PARAMETER_SLOTS)
+    met = np.zeros((1, N_METRIC_SLOTS))
+    hover_runs(
+        0,
+        n_steps + 1,
+        n_steps,
+        h,
+        ctrl_ratio,
+        rec_ratio,
+        rec_step,
+        refs,
+        setup[H_MASS : H_MASS + 1],
+        setup[H_G],
+        law,
+        law_par,
+        law_state,
+        x,
+        held,
+        acc,
+        signal,
+        diverged,
+        divergence_time,
+        limited,
+        setup[H_LOW],
+        setup[H_HIGH],
+        setup[H_TOLERANCE],
+        setup[H_BOUND],
+        True,
+        rec_index,
+        rec_x,
+        rec_u,
+        rec_cmd,
+        rec_sig,
+        False,
+        z_fine,
+        metric_par,
+        met,
+    )
+    setup[H_DIVERGED] = 1.0 if diverged[0] else 0.0
+
+
 @njit(parallel=True, **_JIT)
 def hover_runs_parallel(
     k_start,
@@ -1359,3 +1483,8 @@ def warm_up() -> None:
         )
     # Same argument types; compile() loads it without running it (no thread pool started).
     hover_runs_parallel.compile(hover_runs.signatures[0])
+    setup = np.zeros(N_SINGLE_SLOTS)
+    setup[[H_N_STEPS, H_STEP, H_CTRL_RATIO, H_REC_RATIO, H_REC_STEP]] = (1, 1e-3, 1, 1, 1e-3)
+    setup[[H_MASS, H_G, H_LAW, H_HIGH, H_BOUND]] = (1.0, 9.81, LAW_CONSTANT, math.inf, 100.0)
+    setup[H_LOW] = -math.inf
+    hover_single(setup, refs, np.zeros(16))
