@@ -397,10 +397,8 @@ def test_the_single_run_entry_equals_the_general_kernel_bit_for_bit(law, case, m
     monkeypatch.setattr(compiled, "run_hover_single", counted)
     fast = simulate(LAWS[law](p), reference, 2.0, jit=True, **options)
     assert fast.engine == "compiled" and len(calls) == 1
-    spec, controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step = calls[0][
-        :9
-    ]
-    references, limits, bound = calls[0][9:]
+    (_, controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step,
+     references, limits, bound) = calls[0]  # fmt: skip
     general_law = LAWS[law](p)
     general_law.reset()
     general = compiled.run_hover(
