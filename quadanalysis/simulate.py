@@ -55,6 +55,10 @@ __all__ = [
 ]
 
 
+#: What a real setting may be (``int | float`` would build a union at every check).
+_REAL = (int, float)
+
+
 class SimulationError(ValueError):
     """A simulation setting is invalid; the message names it, its value and what is allowed."""
 
@@ -572,7 +576,7 @@ def simulate(
     limits = _resolve_limits(saturate, thrust_limits, plant_params)
     _check_positive("duration", duration)
     _check_positive("plant_step", plant_step)
-    if not (isinstance(divergence_bound, int | float) and divergence_bound > 0):
+    if not (isinstance(divergence_bound, _REAL) and divergence_bound > 0):
         raise SimulationError(
             f"divergence_bound={divergence_bound!r} is invalid: must be > 0 (m; inf allowed)"
         )
@@ -769,7 +773,7 @@ def _reference_grid(reference: Any, n: int, step: float) -> tuple[np.ndarray, np
     reference and touching fresh memory for it cost as much as a compiled 20 s run. Other
     callables are evaluated every time.
     """
-    key = (reference, n, float(step)) if isinstance(reference, Reference) else None
+    key = (reference, n, float(step)) if _is_reference(reference) else None
     cached = _GRID_CACHE.get(key) if key is not None else None
     if cached is not None:
         return cached
@@ -785,6 +789,20 @@ def _reference_grid(reference: Any, n: int, step: float) -> tuple[np.ndarray, np
 
 
 _LIST_CACHE: dict[tuple, tuple[list, list, list]] = {}
+#: Classes found to be References: isinstance against the abstract class runs
+#: ABCMeta.__instancecheck__, a Python frame, on every run.
+_REFERENCE_CLASSES: set[type] = set()
+
+
+def _is_reference(reference: Any) -> bool:
+    """``isinstance(reference, Reference)``, remembered per class."""
+    kind = type(reference)
+    if kind in _REFERENCE_CLASSES:
+        return True
+    if isinstance(reference, Reference):
+        _REFERENCE_CLASSES.add(kind)
+        return True
+    return False
 
 
 def _reference_lists(
@@ -793,7 +811,7 @@ def _reference_lists(
     """(z_d, ż_d, z̈_d) of ``table`` as lists of floats, for the Python loops; kept beside
     :func:`_reference_grid`'s table for a frozen reference (three ``tolist`` of a 20 s run at
     1 ms cost a tenth of the run). The loops only read them."""
-    key = (reference, n, float(step)) if isinstance(reference, Reference) else None
+    key = (reference, n, float(step)) if _is_reference(reference) else None
     cached = _LIST_CACHE.get(key) if key is not None else None
     if cached is not None:
         return cached
@@ -851,7 +869,7 @@ def _copy_count(value: Any) -> Any:
 
 
 def _check_positive(name: str, value: Any) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+    if not (isinstance(value, _REAL) and math.isfinite(value) and value > 0):
         raise SimulationError(f"{name}={value!r} is invalid: must be a finite number > 0")
 
 

@@ -60,12 +60,12 @@ def table1_defaults(controller: str) -> dict[str, float]:
     # the parsed file itself (cached), not load_table1's copy of every section: every
     # controller built reads its defaults here
     table = _load(_table1_path())
+    if isinstance(controller, str) and controller in table and controller not in _NOT_CONTROLLERS:
+        return dict(table[controller])
     sections = [key for key in table if key not in _NOT_CONTROLLERS]
-    if controller not in sections:
-        raise ValueError(
-            f"controller={controller!r} has no Table 1 entry (allowed: {', '.join(sections)})"
-        )
-    return dict(table[controller])
+    raise ValueError(
+        f"controller={controller!r} has no Table 1 entry (allowed: {', '.join(sections)})"
+    )
 
 
 #: Sections of ``table1.toml`` that are not a controller's parameters.

@@ -129,3 +129,36 @@ def test_unknown_controller_is_a_clear_error() -> None:
         controller_class("dmc")
     with pytest.raises(ControllerConfigError, match="pid"):
         make_controller("pid", PARAMS, gain=3)
+
+
+@pytest.mark.parametrize(
+    "value, expected",
+    [(2, 2.0), (2.5, 2.5), (np.float64(0.25), 0.25), (-0.0, -0.0)],
+)
+def test_require_number_accepts_finite_reals(value, expected) -> None:
+    from quadanalysis.controllers.base import require_number
+
+    out = require_number("Kp", value)
+    assert type(out) is float and out == expected
+
+
+@pytest.mark.parametrize(
+    "value",
+    [float("nan"), float("inf"), -float("inf"), 10**400, True, "1.0", None, np.int64(3),
+     np.array(1.0), [1.0]],
+)  # fmt: skip
+def test_require_number_rejects_what_is_not_a_finite_real(value) -> None:
+    from quadanalysis.controllers.base import require_number
+
+    with pytest.raises(ControllerConfigError, match="Kp=.* must be a finite number"):
+        require_number("Kp", value)
+
+
+def test_require_number_bounds() -> None:
+    from quadanalysis.controllers.base import require_number
+
+    with pytest.raises(ControllerConfigError, match="must be > 0"):
+        require_number("dt", 0.0, strictly_positive=True)
+    with pytest.raises(ControllerConfigError, match="must be >= 0"):
+        require_number("Kp", -1e-300, minimum=0.0)
+    assert require_number("Kp", 0.0, minimum=0.0) == 0.0

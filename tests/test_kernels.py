@@ -423,3 +423,26 @@ def test_the_single_run_entry_equals_the_general_kernel_bit_for_bit(law, case, m
             assert _bits(mine) == _bits(theirs)
     if case.startswith("diverges"):
         assert fast.diverged
+
+
+def test_the_single_run_setup_fills_every_slot_the_kernel_reads():
+    # hover_single reads its scalars by slot index, unchecked (numba does not bound-check):
+    # the array run_hover_single builds must be exactly N_SINGLE_SLOTS long, every law's
+    # parameters padded to N_LAW_PARAMETERS.
+    from quadanalysis.compiled import hover
+
+    assert hover.H_X == hover.H_PAR + hover.N_LAW_PARAMETERS
+    assert hover.H_X + len(compiled._OUTPUT_SLOTS) == hover.N_SINGLE_SLOTS
+    p = QuadParams()
+    for make in LAWS.values():
+        assert compiled.law_spec(make(p), HoverPlant(p))[1].shape == (hover.N_LAW_PARAMETERS,)
+    seen = []
+    kernel = hover.hover_single
+    try:
+        hover.hover_single = lambda setup, refs, block: seen.append(setup.size)
+        compiled.run_hover_single(compiled.law_spec(PID(p), HoverPlant(p)), PID(p),
+                                  HoverPlant(p), np.zeros(2), 4, 1e-3, 1, 1, 1e-3,
+                                  np.zeros((5, 3)), None, 100.0)  # fmt: skip
+    finally:
+        hover.hover_single = kernel
+    assert seen == [hover.N_SINGLE_SLOTS]

@@ -115,3 +115,15 @@ def test_clamping_freezes_the_integral_while_pushing_into_the_limit() -> None:
 def test_bad_parameters_name_the_field(kwargs: dict, name: str) -> None:
     with pytest.raises(ControllerConfigError, match=rf"\b{name}="):
         PID(QuadParams(), **kwargs)
+
+
+@pytest.mark.parametrize("name", ["dmc", "stability", "paper_name", "", None, 3])
+def test_table1_defaults_names_what_is_allowed(name):
+    with pytest.raises(ValueError, match=r"has no Table 1 entry \(allowed: pid, .*smc"):
+        table1_defaults(name)
+
+
+def test_table1_defaults_are_a_fresh_copy():
+    first = table1_defaults("pid")
+    first["Kp"] = -1.0
+    assert table1_defaults("pid")["Kp"] == PID(QuadParams()).Kp > 0

@@ -71,6 +71,10 @@ _compile_seconds: float | None = None
 
 def available() -> bool:
     """Whether numba can be imported (without importing it)."""
+    if _module is not None:
+        # the kernels are loaded, so numba is imported: the module finder's walk over
+        # sys.path (a fifth of the Python around a compiled run) would say the same
+        return True
     try:
         return importlib.util.find_spec("numba") is not None
     except (ImportError, ValueError):  # a module blocked in sys.modules has no spec
@@ -409,6 +413,11 @@ def run_hover(
     )  # fmt: skip
 
 
+#: Placeholders of hover_single's output slots (z, ż, held U1, commanded U1, peak, variation,
+#: time at limit, signal, law state s0..s2, diverged, divergence time).
+_OUTPUT_SLOTS = (0.0,) * 13
+
+
 def run_hover_single(
     spec: tuple[int, np.ndarray, int, str | None],
     controller: Any,
@@ -469,12 +478,17 @@ def run_hover_single(
     n_rec = n_steps // rec_ratio + 1
     has_signal = signal_name is not None
     block = _RECORD_POOL.take(n_rec * (8 if has_signal else 7))
-    setup = np.empty(kernels.N_SINGLE_SLOTS)  # the outputs are written by the kernel
-    setup[: kernels.H_PAR] = [
-        n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, mass, plant.g, code,
-        limited, low, high, limit_tolerance, bound, has_signal, x0[0], x0[1],
-    ]  # fmt: skip
-    setup[kernels.H_PAR : kernels.H_X] = par
+    z0, z_dot0 = x0.tolist()
+    # one list of Python floats into one array (numpy scalars in it, or several slice
+    # assignments, cost more); the output slots after H_X are written by the kernel
+    setup = np.array(
+        [
+            n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, mass, plant.g, code,
+            limited, low, high, limit_tolerance, bound, has_signal, z0, z_dot0,
+            *par.tolist(), *_OUTPUT_SLOTS,
+        ],
+        dtype=np.float64,
+    )  # fmt: skip
     kernels.hover_single(setup, references, block)
     # z, ż, U1, U1 commanded, peak, variation, time at limit, signal, s0..s2, diverged, t
     out = setup[kernels.H_X :].tolist()

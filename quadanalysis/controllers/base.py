@@ -45,6 +45,11 @@ __all__ = ["AltitudeController", "AttitudeStabilizer", "ControllerConfigError", 
 Scalar = Any
 
 
+#: The types a real parameter may have (bool excluded separately); float subclasses such as
+#: numpy.float64 included.
+_REAL = (int, float)
+
+
 class ControllerConfigError(ValueError):
     """A controller parameter is out of its allowed range; the message names it."""
 
@@ -59,7 +64,14 @@ def require_number(
     name: str, value: object, *, minimum: float | None = None, strictly_positive: bool = False
 ) -> float:
     """Validate a finite real parameter; return it as float."""
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value)
+    # math.isfinite, not numpy's: every controller built validates its parameters here, and
+    # a numpy ufunc on a Python float costs, cold, several times the whole check
+    ok = type(value) is float or (isinstance(value, _REAL) and not isinstance(value, bool))
+    if ok:
+        try:
+            ok = math.isfinite(value)
+        except OverflowError:  # an int beyond the float range
+            ok = False
     require(ok, name, value, "must be a finite number")
     value = float(value)  # type: ignore[arg-type]
     if strictly_positive:
