@@ -446,3 +446,18 @@ def test_the_single_run_setup_fills_every_slot_the_kernel_reads():
     finally:
         hover.hover_single = kernel
     assert seen == [hover.N_SINGLE_SLOTS]
+
+
+def test_available_needs_no_module_search_once_the_kernels_are_loaded(monkeypatch):
+    import importlib.util
+
+    compiled.warm_up()
+
+    def no_search(name, *args):
+        raise AssertionError(f"find_spec({name!r}) called")
+
+    monkeypatch.setattr(importlib.util, "find_spec", no_search)
+    assert compiled.available() and compiled.enabled(True)
+    monkeypatch.setattr(compiled, "_module", None)  # before the kernels load: it searches
+    with pytest.raises(AssertionError, match="find_spec"):
+        compiled.available()

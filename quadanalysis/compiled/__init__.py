@@ -132,20 +132,15 @@ def compile_seconds() -> float | None:
 
 
 def law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | None] | None:
-    """(law code, parameters, state width, signal name) when a kernel covers the pair.
+    """(law code, parameters (11, zero-padded), state width, signal name) when a kernel
+    covers the pair.
 
     None when it does not (then the pure-Python engine runs).
     """
     classes = _CLASSES or _classes()
     if type(plant) is not classes[0]:
         return None
-    spec = _law_spec(controller, plant, classes)
-    if spec is None:
-        return None
-    code, values, width, signal = spec
-    par = np.zeros(11)
-    par[: values.size] = values
-    return code, par, width, signal
+    return _law_spec(controller, plant, classes)
 
 
 #: (HoverPlant, PID, SMC, OpenLoop) once first needed: imported here they would be a cycle,
@@ -166,6 +161,7 @@ def _classes() -> tuple:
 def _law_spec(
     controller: Any, plant: Any, classes: tuple = ()
 ) -> tuple[int, np.ndarray, int, str | None] | None:
+    """:func:`law_spec` without the plant check (the parameters padded to 11 as well)."""
     _, PID, SMC, OpenLoop = classes or _CLASSES or _classes()  # noqa: N806 - the classes
     kind = type(controller)
     if kind is PID:
@@ -191,11 +187,19 @@ def _law_spec(
     if kind is SMC:
         c = controller
         switch = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}[c.switching]
-        par = np.array([c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g])
+        par = np.array(
+            [c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g, *_PAD[:4]]
+        )
         return 2, par, 3, "s"
     if kind is OpenLoop:
-        return 0, np.array([controller.thrust]), 3, None
+        return 0, np.array([controller.thrust, *_PAD]), 3, None
     return None
+
+
+#: Zeros that pad a law's parameters to the kernels' N_LAW_PARAMETERS (11) in the one list
+#: an array is built from (an array and a slice assignment cost, cold, a fifth of the run's
+#: Python around the kernel).
+_PAD = (0.0,) * 10
 
 
 def _threaded(n_runs: int, n_steps: int) -> bool:
