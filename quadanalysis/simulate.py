@@ -590,9 +590,7 @@ def simulate(
     # than one plant step late) so that any controller sample time can be used.
     n_steps = math.ceil(duration / plant_step - 1e-9)
     n_states = plant.n_states
-    if x0 is None:
-        x0 = np.zeros(n_states)
-    x0 = np.asarray(x0, dtype=float)
+    x0 = np.zeros(n_states) if x0 is None else np.asarray(x0, dtype=float)
     if x0.shape[-1] != n_states or x0.ndim > 2:
         raise SimulationError(f"x0 has shape {x0.shape}; the plant has {n_states} states")
     if x0.ndim == 2:
@@ -649,14 +647,16 @@ def simulate(
         metric_setup=metric_setup,
     )
     recorded = None
-    spec = compiled.law_spec(controller, plant)
-    if compiled.enabled(jit):
-        if spec is not None and batch_size is None and metric_setup is None:
-            recorded = compiled.run_hover_single(
-                spec, controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio,
-                record_step, ref_ctrl, limits, float(divergence_bound),
-            )  # fmt: skip
-        elif spec is not None:
+    use_kernels = compiled.enabled(jit)
+    if use_kernels and batch_size is None and metric_setup is None:
+        # one run of a law and plant the hover kernels cover, else None
+        recorded = compiled.run_hover_single(
+            controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step,
+            ref_ctrl, limits, float(divergence_bound),
+        )  # fmt: skip
+    spec = compiled.law_spec(controller, plant) if recorded is None else None
+    if use_kernels and recorded is None:
+        if spec is not None:
             recorded = compiled.run_hover(spec=spec, references=ref_ctrl, **options)
         elif type(plant) is HoverPlant:
             if ctrl_ratio >= compiled.HELD_MIN_RATIO:

@@ -17,16 +17,35 @@ from typing import Any
 __all__ = ["paper_results_dir", "load_table1", "table1_defaults"]
 
 
+#: Points at another ``paper_results/``.
+ENV = "QUADANALYSIS_PAPER_RESULTS"
+_ENV_BYTES = os.fsencode(ENV)
+
+
 def paper_results_dir() -> Path:
     """Directory holding the paper's published values (``paper_results/``)."""
-    override = os.environ.get("QUADANALYSIS_PAPER_RESULTS")
+    override = os.environ.get(ENV)
     if override:
         return Path(override)
     return _default_dir()
 
 
+def _overridden() -> bool:
+    """Whether ``QUADANALYSIS_PAPER_RESULTS`` is set and not empty.
+
+    Every controller built asks (through :func:`table1_defaults`). ``os.environ.get`` of an
+    unset name raises and catches two KeyErrors, which cost, cold, a twentieth of a compiled
+    20 s run; on POSIX the mapping's own dict (what ``os.environ`` reads and writes, also
+    under ``monkeypatch.setenv``) answers with one lookup.
+    """
+    data = getattr(os.environ, "_data", None)
+    if os.name == "posix" and type(data) is dict:
+        return bool(data.get(_ENV_BYTES))
+    return bool(os.environ.get(ENV))
+
+
 def _table1_path() -> str:
-    if os.environ.get("QUADANALYSIS_PAPER_RESULTS"):
+    if _overridden():
         return str(paper_results_dir() / "table1.toml")
     return _default_table1()
 

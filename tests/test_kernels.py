@@ -397,7 +397,7 @@ def test_the_single_run_entry_equals_the_general_kernel_bit_for_bit(law, case, m
     monkeypatch.setattr(compiled, "run_hover_single", counted)
     fast = simulate(LAWS[law](p), reference, 2.0, jit=True, **options)
     assert fast.engine == "compiled" and len(calls) == 1
-    (_, controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step,
+    (controller, plant, x0, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step,
      references, limits, bound) = calls[0]  # fmt: skip
     general_law = LAWS[law](p)
     general_law.reset()
@@ -440,8 +440,7 @@ def test_the_single_run_setup_fills_every_slot_the_kernel_reads():
     kernel = hover.hover_single
     try:
         hover.hover_single = lambda setup, refs, block: seen.append(setup.size)
-        compiled.run_hover_single(compiled.law_spec(PID(p), HoverPlant(p)), PID(p),
-                                  HoverPlant(p), np.zeros(2), 4, 1e-3, 1, 1, 1e-3,
+        compiled.run_hover_single(PID(p), HoverPlant(p), np.zeros(2), 4, 1e-3, 1, 1, 1e-3,
                                   np.zeros((5, 3)), None, 100.0)  # fmt: skip
     finally:
         hover.hover_single = kernel

@@ -127,3 +127,21 @@ def test_table1_defaults_are_a_fresh_copy():
     first = table1_defaults("pid")
     first["Kp"] = -1.0
     assert table1_defaults("pid")["Kp"] == PID(QuadParams()).Kp > 0
+
+
+def test_table1_follows_quadanalysis_paper_results_as_it_changes(tmp_path, monkeypatch):
+    # the lookup reads the environment's own mapping: set, emptied and removed through
+    # os.environ (as monkeypatch does), each takes effect at the next controller built
+    from quadanalysis import table1
+
+    (tmp_path / "table1.toml").write_text("[pid]\nKp = 1.5\nKi = 0.5\nKd = 2.5\n")
+    default = table1_defaults("pid")["Kp"]
+    monkeypatch.setenv(table1.ENV, str(tmp_path))
+    assert table1_defaults("pid")["Kp"] == PID(QuadParams()).Kp == 1.5
+    monkeypatch.setenv(table1.ENV, "")  # empty: not set
+    assert table1_defaults("pid")["Kp"] == default
+    monkeypatch.setenv(table1.ENV, str(tmp_path))
+    assert table1_defaults("pid")["Kd"] == 2.5
+    monkeypatch.delenv(table1.ENV)
+    assert table1_defaults("pid")["Kp"] == default
+    assert table1.paper_results_dir() == table1._default_dir()

@@ -162,43 +162,48 @@ def _law_spec(
     controller: Any, plant: Any, classes: tuple = ()
 ) -> tuple[int, np.ndarray, int, str | None] | None:
     """:func:`law_spec` without the plant check (the parameters padded to 11 as well)."""
+    values = _law_values(controller, classes)
+    if values is None:
+        return None
+    code, par, width, signal = values
+    return code, np.array(par), width, signal
+
+
+def _law_values(controller: Any, classes: tuple = ()) -> tuple[int, list, int, str | None] | None:
+    """:func:`_law_spec` with the parameters as a list of 11 floats (no array built: a
+    single run copies them into its setup array, and an array from a list costs, cold, a
+    thirtieth of a compiled 20 s run)."""
     _, PID, SMC, OpenLoop = classes or _CLASSES or _classes()  # noqa: N806 - the classes
     kind = type(controller)
     if kind is PID:
         c = controller
         low, high = c.thrust_limits
         mode = {None: 0.0, "clamping": 1.0, "back-calculation": 2.0}[c.anti_windup]
-        par = np.array(
-            [
-                c.Kp,
-                c.Ki,
-                c.Kd,
-                c.sample_time,
-                c.params.hover_thrust,
-                0.0 if c.derivative_filter is None else 1.0,
-                0.0 if c.derivative_filter is None else c.derivative_filter,
-                mode,
-                low,
-                high,
-                c.tracking_time,
-            ]
-        )
+        par = [
+            c.Kp,
+            c.Ki,
+            c.Kd,
+            c.sample_time,
+            c.params.hover_thrust,
+            0.0 if c.derivative_filter is None else 1.0,
+            0.0 if c.derivative_filter is None else c.derivative_filter,
+            mode,
+            low,
+            high,
+            c.tracking_time,
+        ]
         return 1, par, 3, "integral"
     if kind is SMC:
         c = controller
         switch = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}[c.switching]
-        par = np.array(
-            [c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g, *_PAD[:4]]
-        )
+        par = [c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g, *_PAD[:4]]
         return 2, par, 3, "s"
     if kind is OpenLoop:
-        return 0, np.array([controller.thrust, *_PAD]), 3, None
+        return 0, [controller.thrust, *_PAD], 3, None
     return None
 
 
-#: Zeros that pad a law's parameters to the kernels' N_LAW_PARAMETERS (11) in the one list
-#: an array is built from (an array and a slice assignment cost, cold, a fifth of the run's
-#: Python around the kernel).
+#: Zeros that pad a law's parameters to the kernels' N_LAW_PARAMETERS (11).
 _PAD = (0.0,) * 10
 
 
@@ -423,7 +428,6 @@ _OUTPUT_SLOTS = (0.0,) * 13
 
 
 def run_hover_single(
-    spec: tuple[int, np.ndarray, int, str | None],
     controller: Any,
     plant: Any,
     x0: np.ndarray,
@@ -445,11 +449,10 @@ def run_hover_single(
 
     Parameters
     ----------
-    spec : tuple
-        :func:`law_spec` of the pair.
     controller, plant
-        The law (its state is left as the Python engine leaves it) and a
-        :class:`~quadanalysis.simulate.HoverPlant` with a scalar mass (else None is returned).
+        A law :func:`law_spec` covers (its state is left as the Python engine leaves it) and
+        a :class:`~quadanalysis.simulate.HoverPlant` with a scalar mass; for anything else
+        None is returned.
     x0 : ndarray (2,)
         Initial (z, ż), m and m/s.
     n_steps, ctrl_ratio, rec_ratio : int
@@ -468,11 +471,17 @@ def run_hover_single(
     dict or None
         The engine's result dict (as :func:`run_hover`'s for one run).
     """
+    classes = _CLASSES or _classes()
+    if type(plant) is not classes[0]:
+        return None
     mass = plant.mass
     if type(mass) is not float and np.ndim(mass) != 0:
         return None
+    law = _law_values(controller, classes)
+    if law is None:
+        return None
     kernels = _kernels()
-    code, par, _, signal_name = spec
+    code, par, _, signal_name = law
     if limits is None:
         limited, low, high, limit_tolerance = 0.0, -math.inf, math.inf, 1e-9
     else:
@@ -489,7 +498,7 @@ def run_hover_single(
         [
             n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, mass, plant.g, code,
             limited, low, high, limit_tolerance, bound, has_signal, z0, z_dot0,
-            *par.tolist(), *_OUTPUT_SLOTS,
+            *par, *_OUTPUT_SLOTS,
         ],
         dtype=np.float64,
     )  # fmt: skip
