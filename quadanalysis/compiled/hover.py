@@ -987,6 +987,117 @@ def _vector_law(law, law_par):
 
 
 @njit(**_JIT)
+def _single_run(
+    k_start,
+    k_stop,
+    n_steps,
+    h,
+    ctrl_ratio,
+    rec_ratio,
+    rec_step,
+    refs,
+    mass,
+    g,
+    law,
+    law_par,
+    law_state,
+    x,
+    held,
+    acc,
+    signal,
+    diverged,
+    divergence_time,
+    limited,
+    low,
+    high,
+    limit_tolerance,
+    bound,
+    rec_index,
+    rec_x,
+    rec_u,
+    rec_cmd,
+    rec_sig,
+    metric_on,
+    z_fine,
+    metric_par,
+    met,
+):
+    """The single run of :func:`hover_runs` (and :func:`hover_single`): the SMC-tanh kernel
+    where it applies, else :func:`_hover_range`. Apart so that hover_single links the
+    single-run kernels only, not the batch ones (whose code compiling hover_single would
+    otherwise optimise again: +10 s on an empty cache)."""
+    if law == LAW_SMC and law_par[S_SWITCH] == 2.0 and ctrl_ratio == 1 and not limited:
+        _smc_tanh_range(
+            k_start,
+            k_stop,
+            n_steps,
+            h,
+            rec_ratio,
+            rec_step,
+            refs,
+            mass,
+            g,
+            law_par,
+            law_state,
+            x,
+            held,
+            acc,
+            signal,
+            diverged,
+            divergence_time,
+            bound,
+            rec_index,
+            rec_x,
+            rec_u,
+            rec_cmd,
+            rec_sig,
+            metric_on,
+            z_fine,
+            metric_par,
+            met,
+        )
+        return
+    _hover_range(
+        0,
+        x.shape[0],
+        k_start,
+        k_stop,
+        n_steps,
+        h,
+        ctrl_ratio,
+        rec_ratio,
+        rec_step,
+        refs,
+        mass,
+        g,
+        law,
+        law_par,
+        law_state,
+        x,
+        held,
+        acc,
+        signal,
+        diverged,
+        divergence_time,
+        limited,
+        low,
+        high,
+        limit_tolerance,
+        bound,
+        True,
+        rec_index,
+        rec_x,
+        rec_u,
+        rec_cmd,
+        rec_sig,
+        metric_on,
+        z_fine,
+        metric_par,
+        met,
+    )
+
+
+@njit(**_JIT)
 def hover_runs(
     k_start,
     k_stop,
@@ -1030,41 +1141,8 @@ def hover_runs(
     (N,) the law's recorded signal, ``law_state`` (N, 3), ``diverged``/``divergence_time``;
     records go to row ``rec_index[i]`` (-1: not kept) of ``rec_*``; online metrics to ``met``.
     """
-    if single and law == LAW_SMC and law_par[S_SWITCH] == 2.0 and ctrl_ratio == 1 and not limited:
-        _smc_tanh_range(
-            k_start,
-            k_stop,
-            n_steps,
-            h,
-            rec_ratio,
-            rec_step,
-            refs,
-            mass,
-            g,
-            law_par,
-            law_state,
-            x,
-            held,
-            acc,
-            signal,
-            diverged,
-            divergence_time,
-            bound,
-            rec_index,
-            rec_x,
-            rec_u,
-            rec_cmd,
-            rec_sig,
-            metric_on,
-            z_fine,
-            metric_par,
-            met,
-        )
-        return
     if single:
-        _hover_range(
-            0,
-            x.shape[0],
+        _single_run(
             k_start,
             k_stop,
             n_steps,
@@ -1089,7 +1167,6 @@ def hover_runs(
             high,
             limit_tolerance,
             bound,
-            single,
             rec_index,
             rec_x,
             rec_u,
@@ -1227,7 +1304,7 @@ def hover_single(setup, refs, block):
     state; ``block`` holds the records as :func:`quadanalysis.compiled._record_arrays` lays
     them out (state (K, 2), inputs (K, 4), command (K), then the signal (K) when
     ``setup[H_SIGNAL]`` is 1); ``refs`` is (z_d, ż_d, z̈_d) at the controller samples. The
-    run itself is :func:`hover_runs`' (the same ranges, the same operations).
+    run itself is :func:`hover_runs`' (:func:`_single_run`: the same ranges and operations).
     """
     n_steps = int(setup[H_N_STEPS])
     h = setup[H_STEP]
@@ -1270,7 +1347,7 @@ def hover_single(setup, refs, block):
     z_fine = np.zeros(1)
     metric_par = np.zeros(N_PARAMETER_SLOTS)
     met = np.zeros((1, N_METRIC_SLOTS))
-    hover_runs(
+    _single_run(
         0,
         n_steps + 1,
         n_steps,
@@ -1295,7 +1372,6 @@ def hover_single(setup, refs, block):
         setup[H_HIGH],
         setup[H_TOLERANCE],
         setup[H_BOUND],
-        True,
         rec_index,
         rec_x,
         rec_u,
