@@ -49,6 +49,7 @@ __all__ = [
     "enabled",
     "law_spec",
     "run_hover",
+    "run_hover_single",
     "run_hover_held",
     "run_uncertain",
     "warm_up",
@@ -70,6 +71,10 @@ _compile_seconds: float | None = None
 
 def available() -> bool:
     """Whether numba can be imported (without importing it)."""
+    if _module is not None:
+        # the kernels are loaded, so numba is imported: the module finder's walk over
+        # sys.path (a fifth of the Python around a compiled run) would say the same
+        return True
     try:
         return importlib.util.find_spec("numba") is not None
     except (ImportError, ValueError):  # a module blocked in sys.modules has no spec
@@ -127,20 +132,15 @@ def compile_seconds() -> float | None:
 
 
 def law_spec(controller: Any, plant: Any) -> tuple[int, np.ndarray, int, str | None] | None:
-    """(law code, parameters, state width, signal name) when a kernel covers the pair.
+    """(law code, parameters (11, zero-padded), state width, signal name) when a kernel
+    covers the pair.
 
     None when it does not (then the pure-Python engine runs).
     """
     classes = _CLASSES or _classes()
     if type(plant) is not classes[0]:
         return None
-    spec = _law_spec(controller, plant, classes)
-    if spec is None:
-        return None
-    code, values, width, signal = spec
-    par = np.zeros(11)
-    par[: values.size] = values
-    return code, par, width, signal
+    return _law_spec(controller, plant, classes)
 
 
 #: (HoverPlant, PID, SMC, OpenLoop) once first needed: imported here they would be a cycle,
@@ -161,36 +161,50 @@ def _classes() -> tuple:
 def _law_spec(
     controller: Any, plant: Any, classes: tuple = ()
 ) -> tuple[int, np.ndarray, int, str | None] | None:
+    """:func:`law_spec` without the plant check (the parameters padded to 11 as well)."""
+    values = _law_values(controller, classes)
+    if values is None:
+        return None
+    code, par, width, signal = values
+    return code, np.array(par), width, signal
+
+
+def _law_values(controller: Any, classes: tuple = ()) -> tuple[int, list, int, str | None] | None:
+    """:func:`_law_spec` with the parameters as a list of 11 floats (no array built: a
+    single run copies them into its setup array, and an array from a list costs, cold, a
+    thirtieth of a compiled 20 s run)."""
     _, PID, SMC, OpenLoop = classes or _CLASSES or _classes()  # noqa: N806 - the classes
     kind = type(controller)
     if kind is PID:
         c = controller
         low, high = c.thrust_limits
         mode = {None: 0.0, "clamping": 1.0, "back-calculation": 2.0}[c.anti_windup]
-        par = np.array(
-            [
-                c.Kp,
-                c.Ki,
-                c.Kd,
-                c.sample_time,
-                c.params.hover_thrust,
-                0.0 if c.derivative_filter is None else 1.0,
-                0.0 if c.derivative_filter is None else c.derivative_filter,
-                mode,
-                low,
-                high,
-                c.tracking_time,
-            ]
-        )
+        par = [
+            c.Kp,
+            c.Ki,
+            c.Kd,
+            c.sample_time,
+            c.params.hover_thrust,
+            0.0 if c.derivative_filter is None else 1.0,
+            0.0 if c.derivative_filter is None else c.derivative_filter,
+            mode,
+            low,
+            high,
+            c.tracking_time,
+        ]
         return 1, par, 3, "integral"
     if kind is SMC:
         c = controller
         switch = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}[c.switching]
-        par = np.array([c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g])
+        par = [c.Ka, c.Kb, c.c, switch, c.boundary_layer, c.params.m, c.params.g, *_PAD[:4]]
         return 2, par, 3, "s"
     if kind is OpenLoop:
-        return 0, np.array([controller.thrust]), 3, None
+        return 0, [controller.thrust, *_PAD], 3, None
     return None
+
+
+#: Zeros that pad a law's parameters to the kernels' N_LAW_PARAMETERS (11).
+_PAD = (0.0,) * 10
 
 
 def _threaded(n_runs: int, n_steps: int) -> bool:
@@ -406,6 +420,112 @@ def run_hover(
         single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
         met if metric_on else None,
     )  # fmt: skip
+
+
+#: Placeholders of hover_single's output slots (z, ż, held U1, commanded U1, peak, variation,
+#: time at limit, signal, law state s0..s2, diverged, divergence time).
+_OUTPUT_SLOTS = (0.0,) * 13
+
+
+def run_hover_single(
+    controller: Any,
+    plant: Any,
+    x0: np.ndarray,
+    n_steps: int,
+    plant_step: float,
+    ctrl_ratio: int,
+    rec_ratio: int,
+    record_step: float,
+    references: np.ndarray,
+    limits: tuple[float, float] | None,
+    bound: float,
+) -> dict[str, Any] | None:
+    """:func:`run_hover` for one run without online metrics, on the three-array kernel.
+
+    The same run as :func:`run_hover` (the same kernel ranges), with what a single run's
+    call costs around the kernel cut: the scalars go in one float array
+    (:func:`quadanalysis.compiled.hover.hover_single`, 3 arguments where ``hover_runs``
+    takes 34) and the per-run state comes back in it, so no per-run arrays are built.
+
+    Parameters
+    ----------
+    controller, plant
+        A law :func:`law_spec` covers (its state is left as the Python engine leaves it) and
+        a :class:`~quadanalysis.simulate.HoverPlant` with a scalar mass; for anything else
+        None is returned.
+    x0 : ndarray (2,)
+        Initial (z, ż), m and m/s.
+    n_steps, ctrl_ratio, rec_ratio : int
+        Plant steps; plant steps per controller sample and per record.
+    plant_step, record_step : float
+        s.
+    references : ndarray (n_ctrl, 3)
+        (z_d, ż_d, z̈_d) at the controller samples, m, m/s, m/s² (C-contiguous float64).
+    limits : (float, float) or None
+        Thrust limits, N.
+    bound : float
+        Divergence bound on |z − z_d|, m.
+
+    Returns
+    -------
+    dict or None
+        The engine's result dict (as :func:`run_hover`'s for one run).
+    """
+    classes = _CLASSES or _classes()
+    if type(plant) is not classes[0]:
+        return None
+    mass = plant.mass
+    if type(mass) is not float and np.ndim(mass) != 0:
+        return None
+    law = _law_values(controller, classes)
+    if law is None:
+        return None
+    kernels = _kernels()
+    code, par, _, signal_name = law
+    if limits is None:
+        limited, low, high, limit_tolerance = 0.0, -math.inf, math.inf, 1e-9
+    else:
+        low, high = limits
+        limited = 1.0
+        limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
+    n_rec = n_steps // rec_ratio + 1
+    has_signal = signal_name is not None
+    block = _RECORD_POOL.take(n_rec * (8 if has_signal else 7))
+    z0, z_dot0 = x0.tolist()
+    # one list of Python floats into one array (numpy scalars in it, or several slice
+    # assignments, cost more); the output slots after H_X are written by the kernel
+    setup = np.array(
+        [
+            n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, mass, plant.g, code,
+            limited, low, high, limit_tolerance, bound, has_signal, z0, z_dot0,
+            *par, *_OUTPUT_SLOTS,
+        ],
+        dtype=np.float64,
+    )  # fmt: skip
+    kernels.hover_single(setup, references, block)
+    # z, ż, U1, U1 commanded, peak, variation, time at limit, signal, s0..s2, diverged, t
+    out = setup[kernels.H_X :].tolist()
+    if code == 1:
+        controller._integral = out[8]
+        if controller.derivative_filter is not None:
+            controller._filtered_derivative = out[9]
+    elif code == 2:
+        controller._s = out[8]
+    divergence_time = out[12]
+    signals = {}
+    if has_signal and not divergence_time == 0.0:
+        signals = {signal_name: block[7 * n_rec : 8 * n_rec]}
+    return {
+        "state": block[: 2 * n_rec].reshape(n_rec, 2),
+        "u": block[2 * n_rec : 6 * n_rec].reshape(n_rec, 4),
+        "u1_commanded": block[6 * n_rec : 7 * n_rec],
+        "diverged": out[11] != 0.0,
+        "divergence_time": divergence_time,
+        "signals": signals,
+        "peak_thrust": out[4],
+        "control_total_variation": out[5],
+        "time_at_limit": out[6],
+    }
 
 
 def _engine_result(
