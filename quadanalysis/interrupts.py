@@ -30,7 +30,7 @@ import signal
 import sys
 import threading
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -225,12 +225,13 @@ def critical_section() -> Iterator[None]:
 _PR_SET_PDEATHSIG = 1
 
 
-def worker_initializer() -> None:
+def worker_initializer(prepare: Callable[[], None] | None = None) -> None:
     """Run in each worker process when it starts (``ProcessPoolExecutor(initializer=...)``).
 
     Ignores SIGINT (the main process ends the workers), asks the kernel to kill the worker if
     the main process dies (Linux), and silences warnings, which the command line never shows
-    from workers (they would interleave with its one-line messages).
+    from workers (they would interleave with its one-line messages). Then calls ``prepare``
+    (a module-level function), if given.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
@@ -243,6 +244,8 @@ def worker_initializer() -> None:
     if hasattr(signal, "pthread_sigmask"):
         # started inside critical_section(): the mask was inherited; SIGINT is ignored now
         signal.pthread_sigmask(signal.SIG_UNBLOCK, HANDLED_SIGNALS)
+    if prepare is not None:
+        prepare()
 
 
 #: The modules the report's workers run (:func:`quadanalysis.report.collect`): what the server
@@ -251,12 +254,12 @@ REPORT_WORKER_MODULES: tuple[str, ...] = (
     "quadanalysis.report",
     "quadanalysis.sensitivity",
     "numba",
-    # last: loads the kernels and freezes the heap of all the above
-    "quadanalysis.report_worker",
 )
 
 
-def _forked_worker_initializer(environment: dict[str, str]) -> None:
+def _forked_worker_initializer(
+    environment: dict[str, str], prepare: Callable[[], None] | None = None
+) -> None:
     """:func:`worker_initializer` for a worker forked from the server: the main process's
     environment of now (the server has the one of its own start), and ``spawn`` as the
     default start method, as in a spawned worker. (With a method named "fork…", numba's
@@ -268,7 +271,7 @@ def _forked_worker_initializer(environment: dict[str, str]) -> None:
         os.environ.clear()
         os.environ.update(environment)
     multiprocessing.set_start_method("spawn", force=True)
-    worker_initializer()
+    worker_initializer(prepare)
 
 
 def start_forkserver(preload: tuple[str, ...] = ()) -> bool:
@@ -309,7 +312,10 @@ def stop_forkserver() -> None:
 
 
 def start_process_pool(
-    max_workers: int, method: str = "spawn", preload: tuple[str, ...] = ()
+    max_workers: int,
+    method: str = "spawn",
+    preload: tuple[str, ...] = (),
+    prepare: Callable[[], None] | None = None,
 ) -> Any:
     """A ``ProcessPoolExecutor`` of ``max_workers`` workers (start ``method``), all started now.
 
@@ -318,7 +324,10 @@ def start_process_pool(
     would leave a worker the clean-up does not know, printing a traceback as it dies), and
     a Ctrl-C cannot reach a worker before :func:`worker_initializer` has made it ignore
     SIGINT. With ``method="forkserver"``, ``preload`` are the modules the server imports
-    (:func:`start_forkserver`; unused if it is already running).
+    (:func:`start_forkserver`; unused if it is already running). ``prepare`` (a module-level
+    function) runs in each worker as it starts, after :func:`worker_initializer`'s settings:
+    in the worker, beside the main process, not in the server, whose preloading the first
+    worker (and so the main process's first wait for one) waits for.
     """
     import concurrent.futures
     import multiprocessing
@@ -328,10 +337,11 @@ def start_process_pool(
         with critical_section():
             context = multiprocessing.get_context(method)
             initializer: Any = worker_initializer
-            initargs: tuple[Any, ...] = ()
+            initargs: tuple[Any, ...] = (prepare,)
             if method == "forkserver":
                 start_forkserver(preload)
-                initializer, initargs = _forked_worker_initializer, (dict(os.environ),)
+                initializer = _forked_worker_initializer
+                initargs = (dict(os.environ), prepare)
             pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=max_workers,
                 mp_context=context,

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from quadanalysis import formatting
-from quadanalysis.collector import tuned_for_build
+from quadanalysis.collector import tune_for_build, tuned_for_build
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, PAPER_CONTROLLERS
 from quadanalysis.figures.study_figures import (
     FIGURE_MANIFEST,
@@ -492,11 +492,13 @@ def _start_pool() -> concurrent.futures.Executor | None:
     Forked from the ``forkserver`` server (:mod:`quadanalysis.interrupts`; ``quadanalysis
     report`` starts it before importing this module, so that it imports
     :data:`WORKER_MODULES` while this process does): each spawned worker imported them itself,
-    about 2.5 s of CPU each. Spawned where the method is not available.
+    about 2.5 s of CPU each. Spawned where the method is not available. Each worker freezes
+    its heap and raises the collector's thresholds as it starts
+    (:func:`~quadanalysis.collector.tune_for_build`).
     """
     for method in ("forkserver", "spawn"):
         try:
-            return start_process_pool(_WORKERS, method, WORKER_MODULES)
+            return start_process_pool(_WORKERS, method, WORKER_MODULES, tune_for_build)
         except (OSError, RuntimeError, ValueError, ImportError):
             continue
     return None

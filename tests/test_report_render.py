@@ -219,15 +219,49 @@ def test_forkserver_workers_start_as_spawned_ones_do(monkeypatch):
 
 def test_report_starts_its_workers_from_the_forkserver(monkeypatch):
     from quadanalysis import report
+    from quadanalysis.collector import tune_for_build
     from quadanalysis.interrupts import REPORT_WORKER_MODULES
 
     seen = []
     monkeypatch.setattr(
-        report, "start_process_pool", lambda n, method, preload: seen.append((n, method, preload))
+        report,
+        "start_process_pool",
+        lambda n, method, preload, prepare: seen.append((n, method, preload, prepare)),
     )
     report._start_pool()
-    assert seen == [(2, "forkserver", REPORT_WORKER_MODULES)]
+    assert seen == [(2, "forkserver", REPORT_WORKER_MODULES, tune_for_build)]
     assert "quadanalysis.report" in REPORT_WORKER_MODULES
+
+
+def _collector_state() -> tuple[tuple[int, int, int], int]:
+    import gc
+
+    return gc.get_threshold(), gc.get_freeze_count()
+
+
+@pytest.mark.parametrize("method", ["forkserver", "spawn"])
+def test_each_worker_runs_its_preparation_as_it_starts(method):
+    """The report's workers tune their collector in the worker (forked or spawned), not in
+    the server, which would make the first worker wait for it."""
+    from quadanalysis.collector import BUILD_THRESHOLDS, tune_for_build
+    from quadanalysis.interrupts import start_process_pool, stop_forkserver
+
+    pool = start_process_pool(2, method, ("quadanalysis.collector",), tune_for_build)
+    try:
+        states = [pool.submit(_collector_state).result(timeout=120) for _ in range(4)]
+        plain = start_process_pool(1, method, ("quadanalysis.collector",))
+        try:
+            untouched = plain.submit(_collector_state).result(timeout=120)
+        finally:
+            plain.shutdown(wait=True)
+    finally:
+        pool.shutdown(wait=True)
+        stop_forkserver()
+    for thresholds, frozen in states:
+        assert tuple(thresholds) == BUILD_THRESHOLDS
+        assert frozen > 1000
+    # without a preparation a worker keeps Python's defaults: the server was not changed
+    assert tuple(untouched[0]) != BUILD_THRESHOLDS and untouched[1] == 0
 
 
 def test_a_pickled_figure_renders_as_the_original():

@@ -1511,13 +1511,11 @@ def hover_runs_parallel(
         )
 
 
-def warm_up(threaded: bool = True) -> None:
+def warm_up() -> None:
     """Compile (or load from the cache) every kernel with the argument types the engine uses.
 
-    The threaded kernel too, unless ``threaded`` is False: compiling it (some 10 s) inside the
-    first big batch of a process would land in that batch's time; loading it from the cache
-    costs ~0.1 s. (A process that forks workers loads only the serial kernel: loading the
-    threaded one starts numba's thread pool, which a forked child cannot use.)
+    The threaded kernel too: compiling it (some 10 s) inside the first big batch of a
+    process would land in that batch's time; loading it from the cache costs ~0.1 s.
     """
     empty3 = np.zeros((0, 1, 2))
     refs = np.zeros((2, 3))
@@ -1564,6 +1562,5 @@ def warm_up(threaded: bool = True) -> None:
     setup[[H_MASS, H_G, H_LAW, H_HIGH, H_BOUND]] = (1.0, 9.81, LAW_CONSTANT, math.inf, 100.0)
     setup[H_LOW] = -math.inf
     hover_single(setup, refs, np.zeros(16))
-    if threaded:
-        # Same argument types; compile() loads it without running it.
-        hover_runs_parallel.compile(hover_runs.signatures[0])
+    # Same argument types; compile() loads it without running it (numba starts its threads).
+    hover_runs_parallel.compile(hover_runs.signatures[0])
