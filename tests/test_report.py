@@ -1,7 +1,8 @@
 """The report build: HTML/PDF/JSON content, determinism, atomic writes, escaping, PDF backend.
 
-Two full builds run once per module (they are also the determinism check); the other tests
-reuse the first build's computed results through a patched ``collect`` so the suite stays fast.
+Two full builds with the same inputs (the determinism check): the suite's shared build
+(``light_report``, conftest.py) and one made here; the other tests read the shared build or reuse
+its computed results through a patched ``collect`` so the suite stays fast.
 """
 
 from __future__ import annotations
@@ -24,11 +25,6 @@ from quadanalysis.report import (
     build_report,
     format_number,
 )
-
-
-def _light_config():
-    return parse_config(LIGHT_CONFIG)
-
 
 PAPER_CAPTIONS = [
     "Fig. 3. Open loop system response",
@@ -60,27 +56,18 @@ def _strict_json(text: str):
 
 
 @pytest.fixture(scope="module")
-def builds(tmp_path_factory):
-    """Two complete builds (same inputs) and the computed results of the first."""
+def builds(light_report, tmp_path_factory):
+    """Two complete builds (same inputs) and the computed results of the first: the first is
+    the suite's shared build (``light_report``, conftest.py), the second is made here, in the
+    same process after it."""
     base = tmp_path_factory.mktemp("reports")
-    captured = {}
-    original = report.Collected.finish
-
-    def recording_finish(self):
-        out = original(self)
-        captured.setdefault("out", copy.deepcopy(out))
-        return out
-
-    steps: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SOURCE_DATE_EPOCH", EPOCH)
-        mp.setattr(report.Collected, "finish", recording_finish)
         mp.setattr(provenance_module, "_git", fake_git)
-        config = _light_config()
-        first = build_report(config, base / "a", progress=steps.append)
-        second = build_report(config, base / "b")
-    return {"a": base / "a", "b": base / "b", "collected": captured["out"], "steps": steps,
-            "first": first, "second": second}  # fmt: skip
+        second = build_report(load_config(light_report.config), base / "b")
+    return {"a": light_report.out, "b": base / "b",
+            "collected": copy.deepcopy(light_report.collected), "steps": light_report.steps,
+            "first": light_report.summary, "second": second}  # fmt: skip
 
 
 @pytest.fixture()
@@ -673,38 +660,42 @@ def test_pdf_bytes_do_not_depend_on_the_clock(monkeypatch):
     assert "SOURCE_DATE_EPOCH" not in __import__("os").environ
 
 
-def test_two_command_line_builds_are_byte_identical(tmp_path):
-    """Two separate processes (own hash seeds, own clocks, no SOURCE_DATE_EPOCH) give the same
-    files: what two runs of `make report` do."""
+#: ``python -m quadanalysis`` with the git revision pinned as in the shared build
+#: (:func:`report_pages.fake_git`; its ``git log`` gives the commit time, EPOCH).
+PINNED_GIT_CLI = """
+import runpy, sys
+sys.path.insert(0, sys.argv.pop(1))
+import quadanalysis.provenance
+from report_pages import fake_git
+quadanalysis.provenance._git = fake_git
+runpy.run_module("quadanalysis", run_name="__main__", alter_sys=True)
+"""
+
+
+def test_two_command_line_builds_are_byte_identical(light_report, tmp_path):
+    """Two separate processes (own hash seeds, own clocks) give the same files: what two runs
+    of `make report` do. One is the shared build (this process, SOURCE_DATE_EPOCH set); the
+    other is `python -m quadanalysis report` in a process of its own without SOURCE_DATE_EPOCH
+    or PYTHONHASHSEED, whose epoch comes from the commit time (the same EPOCH: both see the
+    pinned git revision, so a commit made while the suite runs changes neither), from the same
+    config file."""
     import os
     import subprocess
     import sys
 
-    config = tmp_path / "light.toml"
-    config.write_text(LIGHT_CONFIG)
     env = {k: v for k, v in os.environ.items() if k not in ("SOURCE_DATE_EPOCH", "PYTHONHASHSEED")}
-    outputs = []
-    for name in ("first", "second"):
-        out = tmp_path / name
-        done = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "quadanalysis",
-                "report",
-                "--config",
-                str(config),
-                "--out",
-                str(out),
-                "--quiet",
-            ],  # fmt: skip
-            env=env,
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        assert done.returncode == 0, done.stderr
-        outputs.append(out)
+    out = tmp_path / "cli"
+    tests_dir = str(Path(__file__).resolve().parent)
+    done = subprocess.run(
+        [sys.executable, "-c", PINNED_GIT_CLI, tests_dir,
+         "report", "--config", str(light_report.config), "--out", str(out), "--quiet"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    outputs = [light_report.out, out]
     first = sorted(p.relative_to(outputs[0]) for p in outputs[0].rglob("*") if p.is_file())
     second = sorted(p.relative_to(outputs[1]) for p in outputs[1].rglob("*") if p.is_file())
     assert first == second and len(first) > 20

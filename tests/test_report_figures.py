@@ -2,7 +2,7 @@
 the data, one colour per controller, step plots fitted to their transient, the root locus dense
 where its branches turn, and each figure's CSV holding what it plots.
 
-One light study per module (the report's code path: ``plan_figures``).
+The light study of the suite's shared report build (the report's code path: ``plan_figures``).
 """
 
 from __future__ import annotations
@@ -20,15 +20,12 @@ from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.text import Text
-from report_pages import LIGHT_CONFIG
 
 from quadanalysis.controllers.registry import REGISTRY
 from quadanalysis.figures import paper_figures as pf
 from quadanalysis.figures.study_figures import plan_figures
 from quadanalysis.figures.style import style_context
 from quadanalysis.scenarios import SCENARIOS
-from quadanalysis.settings import parse_settings
-from quadanalysis.study import run_study
 
 CSS = Path(__file__).resolve().parent.parent / "templates" / "style.css"
 MM_PER_INCH = 25.4
@@ -36,8 +33,9 @@ A4_WIDTH_MM = 210.0
 
 
 @pytest.fixture(scope="module")
-def study():
-    return run_study(parse_settings(LIGHT_CONFIG))
+def study(light_report):
+    """The light study: the one the suite's shared report build computed (conftest.py)."""
+    return light_report.study
 
 
 @pytest.fixture(scope="module")

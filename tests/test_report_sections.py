@@ -1,6 +1,7 @@
 """The curated "Stability evidence" and "Robustness" sections of the report.
 
-One light ``collect`` per module (no PDF); every test renders HTML from a copy of its results.
+The light ``collect`` of the suite's shared report build (conftest.py); every test renders HTML
+from a copy of its results.
 """
 
 from __future__ import annotations
@@ -10,9 +11,8 @@ import html as html_module
 import re
 
 import pytest
-from report_pages import EPOCH, LIGHT_CONFIG, ReportPage, fake_git, parse_page
+from report_pages import LIGHT_CONFIG, ReportPage, parse_page
 
-import quadanalysis.provenance as provenance_module
 from quadanalysis import report
 from quadanalysis.config import parse_config
 from quadanalysis.report import format_number, prose_math
@@ -39,11 +39,9 @@ def _text(fragment: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def collected():
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SOURCE_DATE_EPOCH", EPOCH)
-        mp.setattr(provenance_module, "_git", fake_git)
-        results, figures = report.collect(parse_config(LIGHT_CONFIG))
+def collected(light_report):
+    """``report.collect`` of the light config: the shared build's (conftest.py), copied."""
+    results, figures = copy.deepcopy(light_report.collected)
     assert results["sections"]["stability"]["status"] == "ok", results["sections"]
     assert results["sections"]["robustness"]["status"] == "ok", results["sections"]
     return results, figures
