@@ -22,7 +22,7 @@ venv: $(STAMP)
 # worker (tests/conftest.py). TEST_WORKERS=0 runs it in this process alone.
 TEST_WORKERS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
 report: $(STAMP)
 	$(BIN)/quadanalysis report --out reports

@@ -1,10 +1,12 @@
 """Shared by the whole suite: one full build of the light report (``light_report``), and the
 grouping that keeps the tests of one expensive fixture on one xdist worker.
 
-``make test`` runs the suite on two processes (pytest-xdist, ``--dist loadgroup``): a test is
-sent to whichever worker is free, except that the tests of a module with an expensive
-module-scoped fixture stay together (one ``xdist_group`` per module), and the modules that
-read the shared report build form one group, so that the build is made once per run.
+``make test`` runs the suite on every core (pytest-xdist, ``--dist loadgroup
+--no-loadscope-reorder``): a test is sent to whichever worker is free, except that the tests of
+a module with an expensive module-scoped fixture stay together (one ``xdist_group`` per module),
+and the modules that read the shared report build form one group, so that the build is made
+once per run. The longest work is collected first (:data:`FIRST_MODULES`). Serially (plain
+``pytest``) the same order applies and the groups do nothing.
 """
 
 from __future__ import annotations
@@ -41,9 +43,33 @@ SPREAD_MODULES = {
 }
 
 
+#: Run first (in this order, then every other module in its own order), so that the longest
+#: work starts at once and the last tests to run are short ones: the shared build's group, then
+#: the modules of long subprocess and rendering tests. Within a module the order is kept.
+FIRST_MODULES = (
+    "test_report.py",
+    "test_report_sections.py",
+    "test_report_figures.py",
+    "test_faults.py",
+    "test_study.py",
+    "test_checkpoint.py",
+    "test_bench.py",
+    "test_cli.py",
+    "test_executors.py",
+    "test_attitude.py",
+    "test_kernels.py",
+)
+
+
+def _module(item) -> str:
+    return Path(str(item.fspath)).name
+
+
 def pytest_collection_modifyitems(config, items):
+    rank = {name: index for index, name in enumerate(FIRST_MODULES)}
+    items.sort(key=lambda item: rank.get(_module(item), len(rank)))  # stable
     for item in items:
-        name = Path(str(item.fspath)).name
+        name = _module(item)
         if name in LIGHT_REPORT_MODULES:
             item.add_marker(pytest.mark.xdist_group("light-report"))
         elif name not in SPREAD_MODULES:

@@ -266,6 +266,23 @@ def _build(script: Path, out: Path, tag: str, fmt: str = "both") -> dict[str, by
     return _snapshot(out)
 
 
+@pytest.fixture(scope="module")
+def old_report(tmp_path_factory) -> Path:
+    """The stand-in's "old" report (``--format both``), built once by the real command; each
+    test that starts from it gets a copy (:func:`_old_build`)."""
+    base = tmp_path_factory.mktemp("old-report")
+    script = base / "stand_in.py"
+    script.write_text(STAND_IN)
+    _build(script, base / "out", "old")
+    return base / "out"
+
+
+def _old_build(old_report: Path, out: Path) -> dict[str, bytes]:
+    """``out`` holding the "old" report (a copy of :func:`old_report`): its files."""
+    shutil.copytree(old_report, out, symlinks=True)
+    return _snapshot(out)
+
+
 def _tags(files: dict[str, bytes]) -> set[str]:
     tags = set()
     for name, data in files.items():
@@ -284,9 +301,9 @@ def _tags(files: dict[str, bytes]) -> set[str]:
         (signal.SIGINT, "after-swap", "new"),
     ],
 )
-def test_signal_during_publishing(tmp_path, stand_in, signum, point, outcome):
+def test_signal_during_publishing(tmp_path, stand_in, old_report, signum, point, outcome):
     out = tmp_path / "out"
-    old = _build(stand_in, out, "old")
+    old = _old_build(old_report, out)
     (out / "notes.txt").write_text("mine")  # no build wrote it: kept in any case
     process = _start(stand_in, "publish", out, "--format", "html", TAG="new",
                      QUADANALYSIS_TEST_PAUSE=point)  # fmt: skip
@@ -313,9 +330,9 @@ def test_signal_during_publishing(tmp_path, stand_in, signum, point, outcome):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_signal_ends_busy_workers_at_once(tmp_path, stand_in, signum):
+def test_signal_ends_busy_workers_at_once(tmp_path, stand_in, old_report, signum):
     out = tmp_path / "out"
-    old = _build(stand_in, out, "old")
+    old = _old_build(old_report, out)
     process = _start(stand_in, "busy", out)
     try:
         assert "workers busy" in process.stderr.readline()
@@ -345,11 +362,11 @@ def _tgkill():
 
 
 @pytest.mark.skipif(_tgkill() is None, reason="needs Linux tgkill")
-def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_in):
+def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_in, old_report):
     # The kernel may hand a process's signal to any thread not blocking it (BLAS threads):
     # the main thread, waiting on a worker's result, must still be interrupted.
     out = tmp_path / "out"
-    old = _build(stand_in, out, "old")
+    old = _old_build(old_report, out)
     process = _start(stand_in, "busy", out)
     try:
         assert "workers busy" in process.stderr.readline()
@@ -371,10 +388,10 @@ def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_i
     assert _survivors(process.pid) == [] and _snapshot(out) == old
 
 
-def test_sigterm_during_a_real_report(tmp_path, stand_in):
+def test_sigterm_during_a_real_report(tmp_path, stand_in, old_report):
     """The real computation: SIGTERM while the robustness campaign runs on the workers."""
     out = tmp_path / "out"
-    old = _build(stand_in, out, "old")
+    old = _old_build(old_report, out)
     config = tmp_path / "light.toml"
     # a campaign long enough that the signal lands while the workers compute (forked workers
     # start at once, and a tiny campaign could end before the test sees them busy)
@@ -423,9 +440,9 @@ def _workers_computing(pgid: int) -> bool:
     return busy >= 2
 
 
-def test_stale_report_pdf_is_gone_after_an_html_build(tmp_path, stand_in):
+def test_stale_report_pdf_is_gone_after_an_html_build(tmp_path, stand_in, old_report):
     out = tmp_path / "out"
-    old = _build(stand_in, out, "old", fmt="both")
+    old = _old_build(old_report, out)
     assert "report.pdf" in old and "figures/extra.png" in old
     new = _build(stand_in, out, "new", fmt="html")
     assert "report.pdf" not in new and "figures/extra.png" not in new
