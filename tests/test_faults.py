@@ -228,6 +228,16 @@ def _start(script: Path, mode: str, out: Path, *args: str, **env: str) -> subpro
     )
 
 
+def _kill_group(process: subprocess.Popen) -> None:
+    """End the command and every process of its group (its workers, the forkserver): only
+    when a test has failed before checking for survivors, never before that check."""
+    process.kill()
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 def _group(pgid: int) -> list[int]:
     members = []
     for entry in os.listdir("/proc"):
@@ -313,6 +323,9 @@ def test_signal_during_publishing(tmp_path, stand_in, old_report, signum, point,
         process.send_signal(signum)
         status = process.wait(timeout=30)
         err = process.stderr.read()
+    except BaseException:
+        _kill_group(process)  # the test failed here: leave nothing running
+        raise
     finally:
         process.kill()
     assert status == 128 + signum
@@ -342,6 +355,9 @@ def test_signal_ends_busy_workers_at_once(tmp_path, stand_in, old_report, signum
         status = process.wait(timeout=30)
         took = time.monotonic() - start
         err = process.stderr.read()
+    except BaseException:
+        _kill_group(process)  # the test failed here: leave nothing running
+        raise
     finally:
         process.kill()
     assert status == 128 + signum
@@ -382,6 +398,9 @@ def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_i
         assert _tgkill()(process.pid, candidates[0], int(signal.SIGTERM)) == 0
         status = process.wait(timeout=30)
         err = process.stderr.read()
+    except BaseException:
+        _kill_group(process)  # the test failed here: leave nothing running
+        raise
     finally:
         process.kill()
     assert status == 143 and err.splitlines() == ["quadanalysis: interrupted by SIGTERM"]
@@ -409,6 +428,9 @@ def test_sigterm_during_a_real_report(tmp_path, stand_in, old_report):
         process.send_signal(signal.SIGTERM)
         status = process.wait(timeout=30)
         err = process.stderr.read()
+    except BaseException:
+        _kill_group(process)  # the test failed here: leave nothing running
+        raise
     finally:
         process.kill()
     assert status == 143
