@@ -19,10 +19,13 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # The suite runs on every core (pytest-xdist); the tests of one expensive fixture stay on one
-# worker (tests/conftest.py). TEST_WORKERS=0 runs it in this process alone.
+# worker (tests/conftest.py). TEST_WORKERS=0 runs it in this process alone. BLAS on one thread
+# per process, as the commands run it (quadanalysis.cli): the tests' matrices are tiny and the
+# workers already fill the cores.
 TEST_WORKERS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
+	OPENBLAS_NUM_THREADS=$${OPENBLAS_NUM_THREADS:-1} \
+		$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
 report: $(STAMP)
 	$(BIN)/quadanalysis report --out reports
