@@ -591,6 +591,7 @@ def test_format_number():
 
 def test_failed_section_shown_and_numbering_kept(tmp_path, monkeypatch):
     """A controller that raises: its figure is FAILED, the others keep their numbers."""
+    import quadanalysis.report as report_module
     import quadanalysis.study as study
     from quadanalysis.runs import Runner
 
@@ -604,6 +605,9 @@ def test_failed_section_shown_and_numbering_kept(tmp_path, monkeypatch):
     monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
     monkeypatch.setattr(Runner, "run", flaky)
     monkeypatch.setattr(study, "stability_evidence", lambda runner=None: 1 / 0)
+    # in this process: the report's workers would not see the stand-ins (that a worker's
+    # failure shows the same way: tests/test_study.py)
+    monkeypatch.setattr(report_module, "_start_pool", lambda: None)
     config = parse_config(LIGHT_CONFIG + "[report]\nrobustness = false\n")
     result = build_report(config, tmp_path / "out", formats=("html",))
     assert "stability" in result["failed_sections"] and "runs" in result["failed_sections"]

@@ -213,3 +213,19 @@ def test_a_callers_runner_is_the_one_the_stability_evidence_analyses(monkeypatch
     assert study.sections["stability"]["status"] == "ok"
     # the study's analyses ran on the caller's runner (the sensitivity variants on their own)
     assert sum(1 for on in used if on is runner) == sum(1 for s in REGISTRY.values() if s.analyser)
+
+
+def test_a_stability_evidence_failing_on_a_worker_is_a_failed_section(monkeypatch):
+    import quadanalysis.study as study_module
+
+    def broken(settings):
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(study_module, "stability_job", broken)
+    settings = parse_settings(NO_ROBUSTNESS)
+    with _Recording() as pool:
+        study = run_study(settings, executor=pool)
+    assert pool.submitted[0] == "broken"
+    assert study.sections["stability"]["status"] == "failed"
+    assert "ZeroDivisionError" in study.sections["stability"]["error"]
+    assert study.stability is None
