@@ -805,9 +805,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             status, quiet = _run(argv)
     except Interrupted as interrupt:
         _error_line(f"interrupted by {interrupt.name}")
+        _leave_to_the_system()
         return interrupt.exit_status
     except KeyboardInterrupt:  # raised by something else than our handler
         _error_line("interrupted")
+        _leave_to_the_system()
         return 130
     except BrokenPipeError:
         _silence_stdout()
@@ -818,6 +820,22 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool cut off by `head`
+
+
+def _leave_to_the_system() -> None:
+    """After an interrupt: keep the objects alive now out of the collection the interpreter
+    runs as it exits, so that the operating system reclaims them.
+
+    The command has ended its workers mid-task and restored its output by then. Objects tied
+    to those workers (the pools' queues and pipes, their threads' locks) can block for ever
+    in a finalizer that collection calls: a SIGTERM during the report's robustness campaign
+    left the command "Garbage-collecting" with no Python frame left, after it had printed its
+    line, in about one run of six.
+    """
+    import gc
+
+    gc.freeze()
+
 
 #: The BLAS thread count of the commands (and of the worker processes they start) unless the
 #: environment sets one.

@@ -666,3 +666,29 @@ def test_a_process_with_numpy_loaded_keeps_its_blas_threads(monkeypatch, capsys)
     # numpy was loaded here before: setting the variable now would change nothing but the
     # environment of the processes started later
     assert "OPENBLAS_NUM_THREADS" not in os.environ
+
+
+def test_after_an_interrupt_the_heap_is_left_out_of_the_exit_collection(monkeypatch, capsys):
+    """The objects alive when a signal ended the command are frozen: the interpreter's last
+    collection does not call their finalizers (tied to ended workers, they could block)."""
+    import gc
+    import signal
+
+    import quadanalysis.cli as cli
+    from quadanalysis.interrupts import Interrupted
+
+    def interrupted(argv):
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(cli, "_run", interrupted)
+    gc.unfreeze()
+    try:
+        assert main(["list", "presets"]) == 143
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+    assert capsys.readouterr().err.splitlines() == ["quadanalysis: interrupted by SIGTERM"]
+    # a command that ends as usual leaves the collector as it was
+    monkeypatch.undo()
+    assert main(["list", "presets"]) == 0
+    assert gc.get_freeze_count() == 0
