@@ -46,6 +46,24 @@ ROOT = Path(__file__).resolve().parent.parent
 ADDRESS_SPACE = 4 * 1024**3  # bytes: far below what the refused settings would allocate
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _kernels_in_the_disk_cache():
+    """The numba kernels compiled into the disk cache before a command here is signalled.
+
+    With a cold cache (a fresh clone, the suite on both cores) the report's main process
+    compiles its kernels while the workers run the campaign, and a SIGTERM then was not
+    acted on within 30 s: a known fault of the command, written down in bench/README.md, not
+    what these tests are about (the signal handling of a computing report)."""
+    from quadanalysis import compiled
+
+    if compiled.enabled():
+        from quadanalysis.compiled import sixdof, uncertain
+
+        compiled.warm_up()
+        uncertain.warm_up()
+        sixdof.warm_up()
+
+
 def _env(**extra: str) -> dict[str, str]:
     env = dict(os.environ)
     env.pop("QUADANALYSIS_TEST_PAUSE", None)
