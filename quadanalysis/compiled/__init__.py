@@ -169,6 +169,27 @@ def _law_spec(
     return code, np.array(par), width, signal
 
 
+def pid_parameters(pid: Any) -> list[float]:
+    """The 11 law parameters of a :class:`~quadanalysis.controllers.pid.PID` in the order the
+    kernels read them (law code 1): Kp, Ki, Kd, sample time (s), hover thrust (N), derivative
+    filter on (0/1), its time constant (s), anti-windup mode (0 none, 1 clamping,
+    2 back-calculation), thrust limits low and high (N), tracking time (s)."""
+    low, high = pid.thrust_limits
+    return [
+        pid.Kp,
+        pid.Ki,
+        pid.Kd,
+        pid.sample_time,
+        pid.params.hover_thrust,
+        0.0 if pid.derivative_filter is None else 1.0,
+        0.0 if pid.derivative_filter is None else pid.derivative_filter,
+        {None: 0.0, "clamping": 1.0, "back-calculation": 2.0}[pid.anti_windup],
+        low,
+        high,
+        pid.tracking_time,
+    ]
+
+
 def _law_values(controller: Any, classes: tuple = ()) -> tuple[int, list, int, str | None] | None:
     """:func:`_law_spec` with the parameters as a list of 11 floats (no array built: a
     single run copies them into its setup array, and an array from a list costs, cold, a
@@ -176,23 +197,7 @@ def _law_values(controller: Any, classes: tuple = ()) -> tuple[int, list, int, s
     _, PID, SMC, OpenLoop = classes or _CLASSES or _classes()  # noqa: N806 - the classes
     kind = type(controller)
     if kind is PID:
-        c = controller
-        low, high = c.thrust_limits
-        mode = {None: 0.0, "clamping": 1.0, "back-calculation": 2.0}[c.anti_windup]
-        par = [
-            c.Kp,
-            c.Ki,
-            c.Kd,
-            c.sample_time,
-            c.params.hover_thrust,
-            0.0 if c.derivative_filter is None else 1.0,
-            0.0 if c.derivative_filter is None else c.derivative_filter,
-            mode,
-            low,
-            high,
-            c.tracking_time,
-        ]
-        return 1, par, 3, "integral"
+        return 1, pid_parameters(controller), 3, "integral"
     if kind is SMC:
         c = controller
         switch = {"sgn": 0.0, "sat": 1.0, "tanh": 2.0}[c.switching]

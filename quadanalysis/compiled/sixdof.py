@@ -94,21 +94,9 @@ def _compiled_law(law: Any) -> tuple[int, np.ndarray, str | None] | None:
     kind = type(law)
     par = np.zeros(11)
     if kind is PID:
-        low, high = law.thrust_limits
-        mode = {None: 0.0, "clamping": 1.0, "back-calculation": 2.0}[law.anti_windup]
-        par[:] = (
-            law.Kp,
-            law.Ki,
-            law.Kd,
-            law.sample_time,
-            law.params.hover_thrust,
-            0.0 if law.derivative_filter is None else 1.0,
-            0.0 if law.derivative_filter is None else law.derivative_filter,
-            mode,
-            low,
-            high,
-            law.tracking_time,
-        )
+        from quadanalysis.compiled import pid_parameters
+
+        par[:] = pid_parameters(law)
         return 1, par, "integral"
     if kind is SMC:
         if law.tilt_guard != "clamp":  # raising from the kernel: left to Python
