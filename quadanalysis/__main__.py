@@ -1,7 +1,5 @@
 """``python -m quadanalysis``: the same as the ``quadanalysis`` command."""
 
-import sys
+from quadanalysis.cli import run
 
-from quadanalysis.cli import main
-
-sys.exit(main())
+run()

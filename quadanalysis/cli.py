@@ -28,7 +28,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
-__all__ = ["main", "build_parser", "EXAMPLES", "LISTINGS"]
+__all__ = ["main", "run", "build_parser", "EXAMPLES", "LISTINGS"]
 
 EXIT_USAGE = 2
 
@@ -822,9 +822,46 @@ def main(argv: Sequence[str] | None = None) -> int:
 EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool cut off by `head`
 
 
+def run() -> NoReturn:
+    """The ``quadanalysis`` program (and ``python -m quadanalysis``): :func:`main`, then exit
+    with its status, the heap left to the operating system.
+
+    The interpreter's last collection at exit walks every object still alive: after a
+    report, with matplotlib's, weasyprint's and the study's objects in memory, that took
+    about 1.2 s of the command's wall time, after its work and its output were done (0.1 s
+    with the heap frozen). Nothing the command leaves needs a finalizer by then: its files
+    are published, its workers reaped. :func:`main` itself leaves the collector alone when it
+    ends as usual (it is called many times in one process by tests and scripts).
+    """
+    status = main()
+    if not _flush_output():
+        status = EXIT_BROKEN_PIPE
+    _leave_to_the_system()
+    sys.exit(status)
+
+
+def _flush_output() -> bool:
+    """Flush stdout and stderr before the exit; False if stdout is a pipe its reader closed
+    (then quietly pointed at /dev/null, as :func:`main` does)."""
+    flushed = True
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _silence_stdout()
+        flushed = False
+    except ValueError:  # closed by the caller
+        pass
+    try:
+        sys.stderr.flush()
+    except (BrokenPipeError, ValueError):
+        pass
+    return flushed
+
+
 def _leave_to_the_system() -> None:
-    """After an interrupt: keep the objects alive now out of the collection the interpreter
-    runs as it exits, so that the operating system reclaims them.
+    """Keep the objects alive now out of the collection the interpreter runs as it exits, so
+    that the operating system reclaims them (after an interrupt, and at the end of
+    :func:`run`).
 
     The command has ended its workers mid-task and restored its output by then. Objects tied
     to those workers (the pools' queues and pipes, their threads' locks) can block for ever

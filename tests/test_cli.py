@@ -692,3 +692,66 @@ def test_after_an_interrupt_the_heap_is_left_out_of_the_exit_collection(monkeypa
     monkeypatch.undo()
     assert main(["list", "presets"]) == 0
     assert gc.get_freeze_count() == 0
+
+
+def test_the_program_exits_with_mains_status_its_heap_left_out_of_the_exit_collection(
+    monkeypatch,
+):
+    """``run`` (the console script and ``python -m quadanalysis``) ends the process with the
+    status of ``main``, the heap frozen: the interpreter's last collection, about 1.2 s after
+    a report, is left to the operating system."""
+    import gc
+
+    import quadanalysis.cli as cli
+
+    monkeypatch.setattr(cli, "main", lambda: 3)
+    gc.unfreeze()
+    try:
+        with pytest.raises(SystemExit) as ended:
+            cli.run()
+        assert ended.value.code == 3
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+
+
+def test_the_console_script_and_python_m_run_the_program():
+    import tomllib
+    from pathlib import Path
+
+    project = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())
+    assert project["project"]["scripts"]["quadanalysis"] == "quadanalysis.cli:run"
+    # the interpreter's exit, seen from an exit handler registered before the command runs
+    code = (
+        "import atexit, gc, runpy\n"
+        "atexit.register(lambda: print('frozen at exit:', gc.get_freeze_count() > 0))\n"
+        "runpy.run_module('quadanalysis', run_name='__main__')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code, "list", "presets"], capture_output=True,
+                          text=True, timeout=120, check=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[0].startswith("preset")
+    assert done.stdout.splitlines()[-1] == "frozen at exit: True"
+    assert done.stderr == ""
+
+
+def test_the_program_reports_a_pipe_closed_at_its_last_flush(monkeypatch):
+    import gc
+
+    import quadanalysis.cli as cli
+
+    class ClosedPipe:
+        def flush(self):
+            raise BrokenPipeError
+
+        def fileno(self):
+            raise ValueError  # no descriptor to point at /dev/null
+
+    monkeypatch.setattr(cli, "main", lambda: 0)
+    monkeypatch.setattr(cli.sys, "stdout", ClosedPipe())
+    try:
+        with pytest.raises(SystemExit) as ended:
+            cli.run()
+    finally:
+        gc.unfreeze()
+    assert ended.value.code == cli.EXIT_BROKEN_PIPE
