@@ -5,11 +5,14 @@ with the two builds compared byte for byte, and the time of each stage.
 fresh output directory each time; its CPU time is that of the process and the worker
 processes it waits for (``RUSAGE_CHILDREN``). Every file of the builds must be byte-identical
 (PASS/MISS). One more build in this process records when each stage starts (the progress
-lines the command prints on a terminal), to show where the time goes.
+lines the command prints on a terminal), to show where the time goes. And the floor: what
+the serial path of any build (start-up, then the PDF of the study's HTML) and the CPU spread
+over the cores leave as the least wall possible.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import subprocess
@@ -78,6 +81,63 @@ def stage_times() -> dict[str, float]:
     return marks
 
 
+#: Timed in a fresh interpreter: importing what the report's main process imports, and the
+#: PDF of a finished report (weasyprint's layout and writing, the figures' PNGs as they are).
+_FLOOR_SCRIPT = r"""
+import json, sys, time
+start = time.perf_counter()
+import quadanalysis.report
+imported = time.perf_counter()
+from quadanalysis.report_pdf import render_pdf
+import weasyprint
+pdf_imported = time.perf_counter()
+html = open(sys.argv[1], encoding="utf-8").read()
+began = time.perf_counter()
+render_pdf(html)
+print(json.dumps({"import_report": imported - start, "import_pdf": pdf_imported - imported,
+                  "pdf": time.perf_counter() - began}))
+"""
+
+
+def floor_times(html: bytes, repeats: int) -> dict[str, list[float]]:
+    """What no build can go below, each in a fresh process alone on the machine: importing
+    the report's modules, importing weasyprint, and the PDF of ``html`` (a finished
+    ``report.html``): weasyprint's layout and writing. The PDF needs the study's numbers in
+    its HTML, so these two stages follow each other in any build."""
+    times: dict[str, list[float]] = {"import_report": [], "import_pdf": [], "pdf": []}
+    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the command runs
+    with tempfile.TemporaryDirectory(prefix="qa-bench-floor-") as tmp:
+        path = Path(tmp) / "report.html"
+        path.write_bytes(html)
+        for _ in range(repeats):
+            done = subprocess.run([sys.executable, "-c", _FLOOR_SCRIPT, str(path)],
+                                  capture_output=True, text=True, env=env, check=True)  # fmt: skip
+            for key, value in json.loads(done.stdout.strip().splitlines()[-1]).items():
+                times[key].append(float(value))
+    return times
+
+
+def floor_rows(times: dict[str, list[float]], cpu: Stats) -> list[Row]:
+    """The rows of :func:`floor_times`, and the two lower bounds of the wall they give."""
+    start_up = Stats.of([a + b for a, b in zip(times["import_report"], times["import_pdf"],
+                                                strict=True)], "s")  # fmt: skip
+    pdf = Stats.of(times["pdf"], "s")
+    cores = os.cpu_count() or 1
+    serial = start_up.median + pdf.median
+    return [
+        Row(SECTION, "floor: importing the report's modules and weasyprint (fresh process)",
+            start_up),
+        Row(SECTION, "floor: the PDF alone (weasyprint layout + write of the finished HTML)",
+            pdf, note="after the study, in every build: its HTML holds the study's numbers"),
+        Row(SECTION, "floor: start-up + the PDF (the serial path, with no study at all)",
+            Stats.of([serial], "s"), ("<=", REPORT_TARGET_S),
+            note="a wall below this needs a smaller PDF or a faster renderer"),
+        Row(SECTION, f"floor: CPU of a build / {cores} cores (perfect packing)",
+            Stats.of([cpu.median / cores], "s"), ("<=", REPORT_TARGET_S)),
+    ]  # fmt: skip
+
+
 def run(quick: bool = False) -> Section:
     repeats = 2 if quick else 3
     walls, cpus, outputs, error = timed_builds(repeats)
@@ -99,6 +159,9 @@ def run(quick: bool = False) -> Section:
                     None, status="PASS" if identical else "MISS",
                     note="" if identical else "differ: " + ", ".join(differing[:5])))  # fmt: skip
     details: dict[str, Any] = {"wall": wall, "cpu": cpu, "files": sorted(outputs[0])}
+    floor = floor_times(outputs[0]["report.html"], 2 if quick else 3)
+    details["floor_s"] = floor
+    rows.extend(floor_rows(floor, cpu))
     if not quick:
         marks = stage_times()
         details["stages_s"] = marks

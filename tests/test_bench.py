@@ -330,3 +330,24 @@ def test_speed_bare_loop_is_the_engine_pid_run():
     np.testing.assert_allclose(out[:, 0], ours.z, rtol=0, atol=1e-12)
     # The engine holds the last sample's U1 over the final record; the bare loop computes one.
     np.testing.assert_allclose(out[:-1, 2], ours.u1[:-1], rtol=0, atol=1e-9)
+
+
+def test_the_report_floor_adds_the_serial_stages_and_spreads_the_cpu_over_the_cores(
+    monkeypatch,
+):
+    from bench import bench_report
+
+    monkeypatch.setattr(bench_report.os, "cpu_count", lambda: 2)
+    times = {"import_report": [2.0, 2.4, 2.2], "import_pdf": [0.9, 1.1, 1.0],
+             "pdf": [7.0, 6.0, 8.0]}  # fmt: skip
+    cpu = Stats.of([30.0, 34.0, 36.0], "s")
+    rows = {row.name.split(":")[1].split("(")[0].strip(): row
+            for row in bench_report.floor_rows(times, cpu)}  # fmt: skip
+    start_up = rows["importing the report's modules and weasyprint"].stats
+    assert start_up.values == pytest.approx([2.9, 3.5, 3.2]) and start_up.median == 3.2
+    assert rows["the PDF alone"].stats.median == 7.0
+    serial = rows["start-up + the PDF"]
+    assert serial.stats.median == pytest.approx(10.2)
+    assert check_target(serial.stats, serial.target) == "MISS"
+    packing = rows["CPU of a build / 2 cores"]
+    assert packing.stats.median == pytest.approx(17.0)
