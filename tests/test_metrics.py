@@ -14,6 +14,8 @@ from hypothesis.extra.numpy import arrays
 
 from quadanalysis.metrics import (
     RESPONSE_METRIC_KEYS,
+    _shift_costs,
+    _shift_mse,
     control_metrics,
     error_integrals,
     response_metrics,
@@ -459,3 +461,71 @@ def test_bad_inputs_raise_value_error_naming_argument(call, name: str) -> None:
     with pytest.raises(ValueError, match=rf"^{name} ") as excinfo:
         call()
     assert "\n" not in str(excinfo.value)
+
+
+# --------------------------------------------------------------------------------------------
+# the lag search's costs: all shifts at once against one shift at a time
+# --------------------------------------------------------------------------------------------
+
+
+def _costs_one_by_one(t, y, ref, taus):
+    return np.stack([_shift_mse(t, y, ref, float(tau)) for tau in taus], axis=-1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    samples=st.integers(3, 400),
+    step=st.floats(1e-3, 0.5),
+    start=st.floats(-50.0, 50.0),
+    offset=st.floats(-100.0, 100.0),
+    seed=st.integers(0, 2**32 - 1),
+    runs=st.integers(1, 3),
+)
+def test_costs_of_whole_step_shifts_equal_the_shifted_mean_squares(
+    samples, step, start, offset, seed, runs
+):
+    """On a uniform grid the costs of every whole-step shift (running sums and an FFT
+    correlation) are those of shifting the reference one shift at a time, to 1e-11 of the
+    signals' squared spread, whatever their offset."""
+    rng = np.random.default_rng(seed)
+    t = start + step * np.arange(samples)
+    ref = offset + np.cumsum(rng.standard_normal((runs, samples)), axis=-1) * 0.1
+    y = ref + 0.2 * rng.standard_normal((runs, samples)) + np.sin(t)
+    taus = step * np.arange(samples - 1)
+    costs = _shift_costs(t, y, ref, taus)
+    expected = _costs_one_by_one(t, y, ref, taus)
+    spread = float(np.max((y - ref.mean(axis=-1, keepdims=True)) ** 2)) + 1.0
+    np.testing.assert_allclose(costs, expected, rtol=1e-9, atol=1e-11 * spread)
+    assert np.all(costs >= 0.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(samples=st.integers(3, 200), seed=st.integers(0, 2**32 - 1), fraction=st.booleans())
+def test_costs_off_a_uniform_grid_equal_the_shifted_mean_squares(samples, seed, fraction):
+    """Off a uniform grid, or for shifts between samples, each shift is interpolated as one at
+    a time: the same costs to rounding."""
+    rng = np.random.default_rng(seed)
+    if fraction:  # uniform samples, shifts of a third of a step
+        t = 0.01 * np.arange(samples)
+        taus = 0.01 / 3.0 * np.arange(3 * (samples - 2))
+    else:
+        t = np.cumsum(rng.uniform(0.001, 0.02, samples))
+        taus = np.linspace(0.0, t[-2] - t[0], 17)
+    ref = np.sin(5.0 * t)[None, :] + 0.1 * rng.standard_normal((2, samples))
+    y = np.cos(3.0 * t)[None, :] + 0.1 * rng.standard_normal((2, samples))
+    np.testing.assert_allclose(_shift_costs(t, y, ref, taus), _costs_one_by_one(t, y, ref, taus),
+                               rtol=1e-12, atol=1e-14)  # fmt: skip
+
+
+def test_the_lag_search_is_the_same_with_the_costs_one_shift_at_a_time(monkeypatch):
+    """The lags of shifted sines found with all shifts at once are those found shifting one at
+    a time (the parabola through costs that agree to rounding)."""
+    import quadanalysis.metrics as metrics
+
+    t = np.linspace(0.0, 20.0, 2001)
+    ref = 1.5 + np.sin(1.3 * t)
+    y = np.stack([1.5 + np.sin(1.3 * (t - shift)) for shift in (0.0, 0.013, 0.37, 1.9)])
+    fast = tracking_metrics(t, y, ref, max_lag=2.0)["lag"]
+    monkeypatch.setattr(metrics, "_shift_costs", _costs_one_by_one)
+    slow = tracking_metrics(t, y, ref, max_lag=2.0)["lag"]
+    np.testing.assert_allclose(fast, slow, rtol=0.0, atol=1e-9)
