@@ -7,6 +7,8 @@ import io
 import math
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from quadanalysis.figures.figure_data import MAX_POINTS, csv_bytes, envelope, stride
 
@@ -35,3 +37,29 @@ def test_csv_columns_units_and_empty_cells():
     assert rows[1] == ["0", "0", "0", "2", "6"]
     assert rows[2] == ["1", "", "0.5", "3", "7"]  # NaN (after a divergence): an empty cell
     assert rows[3] == ["2", "1", "", "", ""]  # the shorter series ends in empty cells
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    lengths=st.lists(st.integers(0, 30), min_size=1, max_size=4),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_csv_equals_the_cells_written_one_by_one(lengths, seed):
+    """Each cell is the value's 10 significant digits (Python's ``.10g``), empty for a
+    non-finite value or past the end of a shorter series: the csv module's writer, fed the
+    cells one by one, gives the same text."""
+    rng = np.random.default_rng(seed)
+    series = []
+    for index, length in enumerate(lengths):
+        values = rng.standard_normal(length) * 10.0 ** rng.integers(-12, 12, length)
+        values[rng.random(length) < 0.1] = rng.choice([np.nan, np.inf, -np.inf])
+        series.append((f"run {index}", {"t": np.arange(length) * 0.1, "h": values}))
+    columns = [(f"{name}: {label}", data[key]) for name, data in series
+               for key, label in (("t", "t (s)"), ("h", "h (m)"))]  # fmt: skip
+    expected = io.StringIO()
+    writer = csv.writer(expected, lineterminator="\n")
+    writer.writerow([name for name, _ in columns])
+    for i in range(max(lengths)):
+        writer.writerow([format(float(c[i]), ".10g") if i < c.size and np.isfinite(c[i]) else ""
+                         for _, c in columns])  # fmt: skip
+    assert csv_bytes(series).decode("utf-8") == expected.getvalue()

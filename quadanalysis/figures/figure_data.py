@@ -10,7 +10,6 @@ files (:func:`csv_bytes`) both use them, so a downloaded ``figN.csv`` holds exac
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -168,11 +167,14 @@ def csv_bytes(series: Sequence[tuple[str, Mapping[str, Any]]]) -> bytes:
         prefix = f"{name}: " if name else ""
         columns.extend(_columns(prefix, data))
     rows = max((c.size for _, c in columns), default=0)
-    buffer = io.StringIO()
-    buffer.write(",".join(_quote(name) for name, _ in columns) + "\n")
-    for i in range(rows):
-        buffer.write(",".join(_text(float(c[i])) if i < c.size else "" for _, c in columns) + "\n")
-    return buffer.getvalue().encode("utf-8")
+    # a column at a time (its cells from Python floats, ``tolist``), the rows joined last:
+    # cell by cell through numpy scalars was ~0.4 s of the report's main process
+    cells = [[_text(v) for v in np.asarray(c, dtype=float).tolist()] for _, c in columns]
+    for column in cells:
+        column.extend([""] * (rows - len(column)))
+    lines = [",".join(_quote(name) for name, _ in columns)]
+    lines.extend(map(",".join, zip(*cells, strict=True)))
+    return ("\n".join(lines) + "\n").encode("utf-8")
 
 
 def _quote(name: str) -> str:
