@@ -161,6 +161,11 @@ def _trapezoid(f: FArray, t: FArray) -> FArray:
 # --------------------------------------------------------------------------------------------
 
 
+#: The largest normalised response (response over step) the step metrics take as a step's;
+#: beyond it the step vanishes against the response (room for the overshoot's ×100).
+_NORMALISED_LIMIT = 1e300
+
+
 def _first_crossing(t: FArray, x: FArray, level: float) -> FArray:
     """Time of the first sample with ``x >= level``, interpolated back to the crossing.
 
@@ -270,9 +275,12 @@ def step_metrics(
     safe_span = np.where(zero, 1.0, span)
     with np.errstate(over="ignore"):
         x = (yy - y0[:, None]) / safe_span[:, None]
-    # A step so small against the response that the normalised response overflows (a
-    # subnormal step, say) is no step to double precision: its metrics are a zero step's.
-    vanishing = ~zero & ~np.all(np.isfinite(x), axis=-1)
+    # A step so small against the response that the normalised response overflows, or would
+    # in the metrics' own arithmetic (the overshoot in %: a step of 2.2e-308 under a response
+    # of 1 gives 4.5e307, finite, and 100× that is not), is no step to double precision: its
+    # metrics are a zero step's.
+    with np.errstate(invalid="ignore"):
+        vanishing = ~zero & ~np.all(np.abs(x) <= _NORMALISED_LIMIT, axis=-1)
     if np.any(vanishing):
         zero = zero | vanishing
         x = np.where(vanishing[:, None], 0.0, x)

@@ -314,6 +314,24 @@ def batches(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return t, y, ref, u
 
 
+def _nan_equal(value):
+    return "nan" if isinstance(value, float) and math.isnan(value) else value
+
+
+def test_a_step_of_the_smallest_normal_size_is_a_zero_step_without_warnings() -> None:
+    # found by hypothesis: a step of 2.2e-308 under a response of 1 left the normalised
+    # response finite (4.5e307) and its overshoot in % overflowed
+    t = np.array([0.0, 1.0, 2.0])
+    with np.errstate(all="raise", under="ignore"):
+        tiny = step_metrics(t, np.ones(3), initial=-2.2250738585072014e-308, final=0.0)
+        none = step_metrics(t, np.ones(3), initial=0.0, final=0.0)
+        big = step_metrics(t, np.array([0.0, 2.0, 1.0]), initial=0.0, final=1e-299)
+    assert {k: _nan_equal(v) for k, v in tiny.items()} == {
+        k: _nan_equal(v) for k, v in none.items()}  # fmt: skip
+    # a step just above the limit is a step: 2e301 % overshoot, finite
+    assert big["overshoot_pct"] == pytest.approx(100.0 * (2.0 / 1e-299 - 1.0))
+
+
 def test_a_subnormal_step_is_a_zero_step_without_warnings() -> None:
     # found by hypothesis: a step of 5e-324 made the normalised response overflow
     t = np.array([0.0, 1.0, 2.0])
