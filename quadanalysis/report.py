@@ -221,6 +221,22 @@ def _render_figure_worker(fig: Any) -> dict[str, bytes]:
     return figure_bytes(fig)
 
 
+class _FigureFailed(Exception):
+    """A figure that could not be built or rendered on a worker; its one argument is the
+    failure's :func:`~quadanalysis.study.error_text`, made where it happened."""
+
+
+def _draw_figure_worker(recipe: Callable[[], Any]) -> dict[str, bytes]:
+    """Build a figure from its (pickled) recipe and render it to SVG and PNG bytes, in a
+    worker process: the main process neither builds nor pickles the figure."""
+    try:
+        return figure_bytes(recipe())
+    except Exception as error:
+        # the line names where it failed here, as for a figure built in the main process;
+        # the exception itself, re-raised there, would name concurrent.futures
+        raise _FigureFailed(error_text(error)) from None
+
+
 def _render_svg_worker(fig: Any) -> bytes:
     """SVG bytes of a (pickled) figure whose PNG has been rendered, in a worker process."""
     return figure_svg(fig)
@@ -252,8 +268,14 @@ class _FigureFiles(dict):
 
 
 class _FigureRendering:
-    """Figures drawn in this process and rendered (the costly part) on worker processes as
-    they are drawn; the bytes do not depend on where they are made (fixed rendering)."""
+    """Figures rendered (the costly part) on worker processes as they are planned; the bytes
+    do not depend on where they are made (fixed rendering).
+
+    A figure going to a worker whose plan declares its size (a
+    :class:`~quadanalysis.figures.style.FigureRecipe`) is sent as its recipe and built
+    there, its PNG size taken from the declaration; one rendered here, or one whose size is
+    not declared, is built here (its size then read from the figure).
+    """
 
     def __init__(
         self,
@@ -271,15 +293,17 @@ class _FigureRendering:
         self.images: dict[str, dict[str, Any]] = {}
         self.tables: dict[str, bytes] = {}
         self.pending: dict[str, Any] = {}
-        #: Figure key → the pixel size of its PNG (known once it is drawn: :func:`png_size`).
+        #: Figure key → the pixel size of its PNG: declared by its plan, or read from the
+        #: figure built here (:func:`png_size`).
         self.sizes: dict[str, tuple[int, int]] = {}
         #: Figures whose PNG was rendered here, their SVG not yet sent to the workers.
         self.svg_later: list[tuple[str, Any]] = []
 
     def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
         """Draw ``planned_figures`` (skipping those already drawn) and render them: on the
-        workers, or if ``here`` their PNG in this process (while the workers are busy
-        elsewhere) and their SVG on the workers later (:meth:`send_svgs`)."""
+        workers (built there from their recipe where the plan declares the figure's size), or
+        if ``here`` their PNG in this process (while the workers are busy elsewhere) and their
+        SVG on the workers later (:meth:`send_svgs`)."""
         for planned in planned_figures:
             if planned.key in self.entries:
                 continue
@@ -290,15 +314,29 @@ class _FigureRendering:
                 entry.update(status="failed", error=planned.error)
                 continue
             try:
-                figure = planned.draw()
-                self.sizes[planned.key] = png_size(figure)
-                if self.executor is not None and not (here and not self._worker_free()):
-                    self.pending[planned.key] = self.executor.submit(_render_figure_worker, figure)
-                elif self.executor is not None:
-                    self.images[planned.key] = _FigureFiles(png=figure_png(figure))
-                    self.svg_later.append((planned.key, figure))
+                to_worker = self.executor is not None and not (here and not self._worker_free())
+                declared = getattr(planned, "png_size", None)
+                if to_worker and declared is not None:
+                    # building and pickling the figure here was the main process's largest
+                    # cost of a figure: the worker builds it from the recipe, and the PDF's
+                    # layout takes the declared size (a PNG of another size: StaleLayout,
+                    # then the plain path)
+                    self.sizes[planned.key] = declared
+                    self.pending[planned.key] = self.executor.submit(
+                        _draw_figure_worker, planned.draw
+                    )
                 else:
-                    self.images[planned.key] = figure_bytes(figure)
+                    figure = planned.draw()
+                    self.sizes[planned.key] = png_size(figure)
+                    if to_worker:
+                        self.pending[planned.key] = self.executor.submit(
+                            _render_figure_worker, figure
+                        )
+                    elif self.executor is not None:
+                        self.images[planned.key] = _FigureFiles(png=figure_png(figure))
+                        self.svg_later.append((planned.key, figure))
+                    else:
+                        self.images[planned.key] = figure_bytes(figure)
             except Exception as error:  # shown as FAILED in the report, never a crash
                 entry.update(status="failed", error=error_text(error))
                 continue
@@ -355,6 +393,8 @@ class _FigureRendering:
         """Take figure ``key``'s files from its worker (marking it failed if it failed)."""
         try:
             self.images[key] = self.pending.pop(key).result()
+        except _FigureFailed as error:  # its line made on the worker
+            self.entries[key].update(status="failed", error=str(error), files={})
         except Exception as error:
             self.entries[key].update(status="failed", error=error_text(error), files={})
 

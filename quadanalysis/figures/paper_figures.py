@@ -39,6 +39,7 @@ from quadanalysis.figures.style import (
     STATUS_COLOUR,
     figure_legend,
     new_figure,
+    sized,
     style_context,
 )
 from quadanalysis.paper import prose_number
@@ -239,6 +240,7 @@ def _colour(name: str) -> str:
     return CONTROLLER_COLORS.get(name, NEUTRAL_COLOURS[-1])
 
 
+@sized(FIGURE_WIDTH, 3.5)
 def figure3(open_loop_runs: Mapping[str, Any]) -> Figure:
     """Fig. 3: the open-loop hover model (eq. 18) from rest under constant thrust.
 
@@ -254,7 +256,7 @@ def figure3(open_loop_runs: Mapping[str, Any]) -> Figure:
         per run, in colours no controller uses.
     """
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 3.5)
+        fig = new_figure(*figure3.figure_size)
         ax_h, ax_v = fig.subplots(1, 2)
         for index, (label, result) in enumerate(open_loop_runs.items()):
             color = NEUTRAL_COLOURS[index % len(NEUTRAL_COLOURS)]
@@ -318,13 +320,14 @@ def _response_figure(
     extra: Sequence[tuple[Any, str]],
     title: str | None,
     show_limits: bool,
+    size: tuple[float, float],
     name: str | None = None,
 ) -> Figure:
     name = name or _controller_label(result)
     color = _colour(result.controller)
     runs = [(result, name, None)] + [(r, label, VARIANT_STYLE) for r, label in extra]
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 6.6 if with_error else 5.2)
+        fig = new_figure(*size)
         axes = list(fig.subplots(3 if with_error else 2, 1, sharex=True))
         axes[0].plot(*_pair(run_series(result, with_error), "h_d"), label="reference h_d",
                      zorder=4, **REFERENCE_STYLE)  # fmt: skip
@@ -399,6 +402,7 @@ def _fit_y(ax: Axes, view: tuple[float, float]) -> None:
         ax.set_ylim(low - pad, high + pad)
 
 
+@sized(FIGURE_WIDTH, 5.2)
 def step_figure(
     result: Any,
     number: int | str | None = None,
@@ -447,11 +451,13 @@ def step_figure(
         limits=limits,
         extra=extra,
         title=title,
+        size=step_figure.figure_size,
         name=name,
         show_limits=flagged if show_limits is None else show_limits,
     )
 
 
+@sized(FIGURE_WIDTH, 6.6)
 def tracking_figure(
     result: Any,
     number: int | str | None = None,
@@ -488,11 +494,13 @@ def tracking_figure(
         limits=limits,
         extra=extra,
         title=title,
+        size=tracking_figure.figure_size,
         name=name,
         show_limits=flagged if show_limits is None else show_limits,
     )
 
 
+@sized(FIGURE_WIDTH, 6.8)
 def overlay_figure(
     results_by_controller: Mapping[str, Any],
     scenario: str,
@@ -519,7 +527,7 @@ def overlay_figure(
         Three axes: (a) altitude with the reference, (b) tracking error, (c) thrust.
     """
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 6.8)
+        fig = new_figure(*overlay_figure.figure_size)
         axes = list(fig.subplots(3, 1, sharex=True))
         reference_drawn = False
         missing = []
@@ -564,6 +572,9 @@ def overlay_figure(
     return fig
 
 
+# short enough that the scorecard (claims, this figure, the key numbers and the robustness and
+# sensitivity lines) fits its one page of the PDF
+@sized(FIGURE_WIDTH, 2.0)
 def scorecard_figure(
     step_runs: Mapping[str, Any],
     trapezoid_runs: Mapping[str, Any],
@@ -586,9 +597,7 @@ def scorecard_figure(
         Two axes side by side, altitude h against time with the reference.
     """
     with style_context():
-        # short enough that the scorecard (claims, this figure, the key numbers and the
-        # robustness and sensitivity lines) fits its one page of the PDF
-        fig = new_figure(FIGURE_WIDTH, 2.0)
+        fig = new_figure(*scorecard_figure.figure_size)
         axes = fig.subplots(1, 2)
         for ax, runs, view, what in (
             (axes[0], step_runs, step_view, "(a) 1 m step"),

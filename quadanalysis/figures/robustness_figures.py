@@ -13,13 +13,21 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from quadanalysis.controllers.registry import CONTROLLER_NAMES, REGISTRY
-from quadanalysis.figures.style import FIGURE_WIDTH, figure_legend, new_figure, style_context
+from quadanalysis.figures.style import (
+    FIGURE_WIDTH,
+    FigureRecipe,
+    figure_legend,
+    new_figure,
+    sized,
+    style_context,
+)
 
 __all__ = [
     "monte_carlo_figure",
     "sweep_figure",
     "stability_bound_figure",
     "coupled_figure",
+    "robustness_figure_recipes",
     "robustness_figures",
 ]
 
@@ -45,6 +53,7 @@ def _num(value: Any) -> float:
     return math.nan if value is None else float(value)
 
 
+@sized(FIGURE_WIDTH, 6.0)
 def monte_carlo_figure(campaign: dict[str, Any]) -> Figure:
     """Success rates and the 5-50-95 % distribution of each metric, per controller.
 
@@ -56,7 +65,7 @@ def monte_carlo_figure(campaign: dict[str, Any]) -> Figure:
     summary = campaign["summary"]
     names = _names(summary)
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 6.0)
+        fig = new_figure(*monte_carlo_figure.figure_size)
         axes = fig.subplots(2, 4).ravel()
         labels = [_NAMES[n] for n in names]
         ax = axes[0]
@@ -95,6 +104,7 @@ def monte_carlo_figure(campaign: dict[str, Any]) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 6.2)
 def sweep_figure(sweeps: dict[str, Any]) -> Figure:
     """Settling time along each one-parameter sweep; failures marked, first failure dashed.
 
@@ -105,7 +115,7 @@ def sweep_figure(sweeps: dict[str, Any]) -> Figure:
     """
     names_sweeps = list(sweeps)
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 6.2)
+        fig = new_figure(*sweep_figure.figure_size)
         axes = np.atleast_1d(fig.subplots(2, 2)).ravel()
         for ax, sweep in zip(axes, names_sweeps, strict=False):
             table = sweeps[sweep]
@@ -137,6 +147,7 @@ def sweep_figure(sweeps: dict[str, Any]) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 3.6)
 def stability_bound_figure(sweeps: dict[str, Any]) -> Figure:
     """PID: simulated instability onset against the analytic and sampled-loop bounds.
 
@@ -146,7 +157,7 @@ def stability_bound_figure(sweeps: dict[str, Any]) -> Figure:
         ``campaign["sweeps"]`` with ``mass.pid.stability`` and ``motor_lag.pid.stability``.
     """
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 3.6)
+        fig = new_figure(*stability_bound_figure.figure_size)
         axes = fig.subplots(1, 2)
         for ax, sweep, label in zip(
             axes, ("mass", "motor_lag"), ("actual mass m' (kg)", "motor time constant τ (s)"),
@@ -169,6 +180,7 @@ def stability_bound_figure(sweeps: dict[str, Any]) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 3.8)
 def coupled_figure(coupled: dict[str, Any], case: str | None = None) -> Figure:
     """6-DOF: altitude error during a tilt transient, and the tilt-induced loss per case.
 
@@ -185,7 +197,7 @@ def coupled_figure(coupled: dict[str, Any], case: str | None = None) -> Figure:
         case = tilts[-1] if tilts else cases[0]
     names = _names(coupled)
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 3.8)
+        fig = new_figure(*coupled_figure.figure_size)
         left, right = fig.subplots(1, 2)
         for n in names:
             entry = coupled[n][case]
@@ -207,14 +219,34 @@ def coupled_figure(coupled: dict[str, Any], case: str | None = None) -> Figure:
     return fig
 
 
-def robustness_figures(campaign: dict[str, Any]) -> dict[str, Figure]:
-    """Every robustness figure available from ``campaign``, keyed by a short name."""
-    figures = {"monte_carlo": monte_carlo_figure(campaign)}
+def robustness_figure_recipes(campaign: dict[str, Any]) -> dict[str, FigureRecipe]:
+    """How to draw every robustness figure available from ``campaign``, keyed by a short
+    name; nothing is drawn (each recipe builds its figure when called).
+
+    Parameters
+    ----------
+    campaign : dict
+        Output of ``run_campaign``.
+
+    Returns
+    -------
+    dict of str to FigureRecipe
+        ``monte_carlo``, then ``sweeps`` and ``stability_bounds`` (with sweeps, the latter
+        with the PID's stability bounds), ``coupled`` (with the 6-DOF study).
+    """
+    recipes = {"monte_carlo": FigureRecipe(monte_carlo_figure, (campaign,))}
     if "sweeps" in campaign:
-        figures["sweeps"] = sweep_figure(campaign["sweeps"])
+        recipes["sweeps"] = FigureRecipe(sweep_figure, (campaign["sweeps"],))
         if any("stability" in campaign["sweeps"].get(s, {}).get("pid", {}) for s in
                ("mass", "motor_lag")):  # fmt: skip
-            figures["stability_bounds"] = stability_bound_figure(campaign["sweeps"])
+            recipes["stability_bounds"] = FigureRecipe(stability_bound_figure,
+                                                       (campaign["sweeps"],))  # fmt: skip
     if "coupled" in campaign:
-        figures["coupled"] = coupled_figure(campaign["coupled"])
-    return figures
+        recipes["coupled"] = FigureRecipe(coupled_figure, (campaign["coupled"],))
+    return recipes
+
+
+def robustness_figures(campaign: dict[str, Any]) -> dict[str, Figure]:
+    """Every robustness figure available from ``campaign``, keyed by a short name, built now
+    (the figures of :func:`robustness_figure_recipes`, in its order)."""
+    return {name: recipe() for name, recipe in robustness_figure_recipes(campaign).items()}

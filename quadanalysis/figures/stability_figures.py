@@ -18,7 +18,14 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from quadanalysis.controllers.registry import REGISTRY
-from quadanalysis.figures.style import FIGURE_WIDTH, figure_legend, new_figure, style_context
+from quadanalysis.figures.style import (
+    FIGURE_WIDTH,
+    FigureRecipe,
+    figure_legend,
+    new_figure,
+    sized,
+    style_context,
+)
 from quadanalysis.stability import (
     MPCStability,
     PIDStability,
@@ -34,6 +41,7 @@ __all__ = [
     "pole_zero_figure",
     "mpc_lyapunov_figure",
     "smc_lyapunov_figure",
+    "stability_figure_recipes",
     "stability_figures",
 ]
 
@@ -63,6 +71,7 @@ def _axis_lines(ax: Axes) -> None:
     ax.axvline(0.0, color="0.5", linewidth=0.8)
 
 
+@sized(FIGURE_WIDTH, 5.0)
 def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
     """Root locus of k·L with the Table 1 point k = 1 and the stability limits marked.
 
@@ -80,7 +89,7 @@ def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
         ``"k-high-marker"`` (poles on the imaginary axis at the limits).
     """
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 5.0)
+        fig = new_figure(*root_locus_figure.figure_size)
         ax = fig.add_subplot()
         _axis_lines(ax)
         loci = np.asarray(data.loci)
@@ -149,6 +158,7 @@ def root_locus_figure(data: RootLocusData, title: str | None = None) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 5.6)
 def bode_figure(pid: PIDStability, title: str | None = None) -> Figure:
     """Bode plot of L(jω) with the gain and phase crossovers and the margins marked.
 
@@ -166,7 +176,7 @@ def bode_figure(pid: PIDStability, title: str | None = None) -> Figure:
     """
     m = pid.margins
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 5.6)
+        fig = new_figure(*bode_figure.figure_size)
         mag, pha = fig.subplots(2, 1, sharex=True)
         (line,) = mag.semilogx(pid.omega, pid.magnitude_db, color=_PID, label="PID loop L(jω)")
         line.set_gid("bode-magnitude")
@@ -215,6 +225,7 @@ def bode_figure(pid: PIDStability, title: str | None = None) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 4.2)
 def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
     """Nyquist curve of L with −1, the lower gain margin crossing and the 1/Ms circle.
 
@@ -233,7 +244,7 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
     m = pid.margins
     curve = np.asarray(pid.nyquist_curve)
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 4.2)
+        fig = new_figure(*nyquist_figure.figure_size)
         wide, zoom = fig.subplots(1, 2)
         theta = np.linspace(0.0, 2.0 * np.pi, 361)
         crossing = None
@@ -285,6 +296,7 @@ def nyquist_figure(pid: PIDStability, title: str | None = None) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 3.4)
 def pole_zero_figure(pid: PIDStability, smc: SMCStability, mpc: MPCStability) -> Figure:
     """Closed-loop pole-zero maps: PID (continuous), SMC boundary layer (continuous), MPC
     (discrete, with the unit circle).
@@ -312,7 +324,7 @@ def pole_zero_figure(pid: PIDStability, smc: SMCStability, mpc: MPCStability) ->
         ("mpc", f"MPC, Δt = {mpc.design.dt:.3g} s", mpc.loop.eigenvalues, mpc.closed_loop_zeros),
     )
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 3.4)
+        fig = new_figure(*pole_zero_figure.figure_size)
         axes = fig.subplots(1, 3)
         for ax, (key, title, poles, zeros) in zip(axes, panels, strict=True):
             _axis_lines(ax)
@@ -345,6 +357,7 @@ def pole_zero_figure(pid: PIDStability, smc: SMCStability, mpc: MPCStability) ->
     return fig
 
 
+@sized(FIGURE_WIDTH, 4.0)
 def mpc_lyapunov_figure(mpc: MPCStability) -> Figure:
     """V(k) = x̃ᵀ P x̃ along the MPC step run, with the optimal cost J*(k) of eq. (20).
 
@@ -362,7 +375,7 @@ def mpc_lyapunov_figure(mpc: MPCStability) -> Figure:
         raise ValueError("mpc has no simulated trajectory: use mpc_stability(simulate_step=True)")
     traj = mpc.trajectory
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 4.0)
+        fig = new_figure(*mpc_lyapunov_figure.figure_size)
         ax = fig.add_subplot()
         positive = traj["V"] > 0.0
         (v,) = ax.semilogy(traj["k"][positive], traj["V"][positive], color=_MPC,
@@ -379,6 +392,7 @@ def mpc_lyapunov_figure(mpc: MPCStability) -> Figure:
     return fig
 
 
+@sized(FIGURE_WIDTH, 4.0)
 def smc_lyapunov_figure(smc: SMCStability) -> Figure:
     """V(t) = s²/2 along the SMC step run against the comparison solution and the reaching
     times (bound and measured).
@@ -394,7 +408,7 @@ def smc_lyapunov_figure(smc: SMCStability) -> Figure:
         ``"reaching-measured"``.
     """
     with style_context():
-        fig = new_figure(FIGURE_WIDTH, 4.0)
+        fig = new_figure(*smc_lyapunov_figure.figure_size)
         ax = fig.add_subplot()
         horizon = 1.2 * max(smc.reaching_time_lyapunov_bound, smc.reaching_time_exact)
         end = min(smc.t.size, int(np.searchsorted(smc.t, horizon)) + 1)
@@ -422,8 +436,42 @@ def smc_lyapunov_figure(smc: SMCStability) -> Figure:
     return fig
 
 
+def stability_figure_recipes(evidence: StabilityEvidence) -> dict[str, FigureRecipe]:
+    """How to draw every stability figure of ``evidence``, keyed by a stable name; nothing is
+    drawn (each recipe builds its figure when called, on whichever process renders it).
+
+    Parameters
+    ----------
+    evidence : StabilityEvidence
+        From :func:`quadanalysis.stability.stability_evidence`.
+
+    Returns
+    -------
+    dict of str to FigureRecipe
+        ``root_locus``, ``bode``, ``nyquist``, ``mpc_lyapunov``, ``smc_lyapunov``,
+        ``pole_zero`` (those whose controller has evidence), in the report's order.
+    """
+    pid = evidence.controllers.get("pid")
+    mpc = evidence.controllers.get("mpc")
+    smc = evidence.controllers.get("smc")
+    out: dict[str, FigureRecipe] = {}
+    # in the order the report shows them, which numbers them; each recipe holds only the
+    # evidence its figure plots (what a worker is sent)
+    if pid is not None:
+        out["root_locus"] = FigureRecipe(root_locus_figure, (pid.root_locus,))
+        out["bode"] = FigureRecipe(bode_figure, (pid,))
+        out["nyquist"] = FigureRecipe(nyquist_figure, (pid,))
+    if mpc is not None:
+        out["mpc_lyapunov"] = FigureRecipe(mpc_lyapunov_figure, (mpc,))
+    if smc is not None:
+        out["smc_lyapunov"] = FigureRecipe(smc_lyapunov_figure, (smc,))
+    if pid is not None and smc is not None and mpc is not None:
+        out["pole_zero"] = FigureRecipe(pole_zero_figure, (pid, smc, mpc))
+    return out
+
+
 def stability_figures(evidence: StabilityEvidence) -> dict[str, Figure]:
-    """Every stability figure of ``evidence``, keyed by a stable name.
+    """Every stability figure of ``evidence``, keyed by a stable name, built now.
 
     Parameters
     ----------
@@ -433,22 +481,6 @@ def stability_figures(evidence: StabilityEvidence) -> dict[str, Figure]:
     Returns
     -------
     dict of str to Figure
-        ``root_locus``, ``bode``, ``nyquist``, ``mpc_lyapunov``, ``smc_lyapunov``,
-        ``pole_zero`` (those whose controller has evidence), in the report's order.
+        The figures of :func:`stability_figure_recipes`, in its order.
     """
-    pid = evidence.controllers.get("pid")
-    mpc = evidence.controllers.get("mpc")
-    smc = evidence.controllers.get("smc")
-    out: dict[str, Figure] = {}
-    # in the order the report shows them, which numbers them
-    if pid is not None:
-        out["root_locus"] = root_locus_figure(pid.root_locus)
-        out["bode"] = bode_figure(pid)
-        out["nyquist"] = nyquist_figure(pid)
-    if mpc is not None:
-        out["mpc_lyapunov"] = mpc_lyapunov_figure(mpc)
-    if smc is not None:
-        out["smc_lyapunov"] = smc_lyapunov_figure(smc)
-    if pid is not None and smc is not None and mpc is not None:
-        out["pole_zero"] = pole_zero_figure(pid, smc, mpc)
-    return out
+    return {name: recipe() for name, recipe in stability_figure_recipes(evidence).items()}

@@ -7,9 +7,13 @@ scorecard overlay, scenario overlays of every registered controller, then the st
 trapezoid of each controller beyond the paper), A (stability evidence) and R (robustness), each
 series in the order the report shows them. A missing figure never renumbers the rest.
 
-:func:`plan_figures` only decides what to draw and returns a drawing function (and, for the
-figures of runs, a CSV of the plotted series) per figure; the figures themselves take results
-and evidence from the study and compute nothing.
+:func:`plan_figures` only decides what to draw and returns, per figure, a recipe (a
+:class:`~quadanalysis.figures.style.FigureRecipe`: a module-level drawing function and the
+results or evidence it plots, picklable, with the figure's size declared) and, for the figures
+of runs, a CSV of the plotted series. It builds no figure: the report's worker processes build
+and render most of them from their recipes, and the PDF is laid out from the declared sizes
+meanwhile. The figures themselves take results and evidence from the study and compute
+nothing.
 """
 
 from __future__ import annotations
@@ -23,8 +27,9 @@ from matplotlib.figure import Figure
 from quadanalysis.controllers.registry import PAPER_CONTROLLERS, REGISTRY
 from quadanalysis.figures import paper_figures as pf
 from quadanalysis.figures.figure_data import csv_bytes, open_loop_series, run_series
-from quadanalysis.figures.robustness_figures import robustness_figures
-from quadanalysis.figures.stability_figures import stability_figures
+from quadanalysis.figures.robustness_figures import robustness_figure_recipes
+from quadanalysis.figures.stability_figures import stability_figure_recipes
+from quadanalysis.figures.style import FigureRecipe, png_pixels
 from quadanalysis.scenarios import SCENARIOS
 from quadanalysis.study import Study, error_text
 
@@ -196,7 +201,9 @@ class PlannedFigure:
     """One figure of the report: its number and caption, how to draw it, and (for figures of
     runs) the CSV of what it plots.
 
-    ``draw`` is None when the computation it needs failed (``error`` says which).
+    ``draw`` builds the figure when called (with no arguments); :func:`plan_figures` gives a
+    :class:`~quadanalysis.figures.style.FigureRecipe`, which pickles and declares its size. It
+    is None when the computation it needs failed (``error`` says which).
     """
 
     key: str
@@ -206,6 +213,19 @@ class PlannedFigure:
     notes: tuple[str, ...] = field(default=())
     error: str | None = None
     table: Callable[[], bytes] | None = None
+
+    @property
+    def size(self) -> tuple[float, float] | None:
+        """The figure's width and height, in, known without building it (None for a ``draw``
+        that declares none: it is known once the figure is built)."""
+        return getattr(self.draw, "size", None) if self.draw is not None else None
+
+    @property
+    def png_size(self) -> tuple[int, int] | None:
+        """The pixel size of the figure's PNG (:func:`~quadanalysis.figures.style.png_pixels`
+        of :attr:`size`), or None where the size is not declared."""
+        size = self.size
+        return png_pixels(size) if size is not None else None
 
 
 def _missing(spec: FigureSpec, cause: str | None) -> PlannedFigure:
@@ -253,7 +273,7 @@ def _run_figure(study: Study, spec: FigureSpec) -> PlannedFigure:
         spec.key,
         spec.label,
         f"{spec.label}. {spec.caption}",
-        lambda r=run.result, n=number, v=view, lim=limits: maker(r, n, view=v, limits=lim),
+        FigureRecipe(maker, (run.result, number), {"view": view, "limits": limits}),
         notes,
         table=lambda r=run.result, name=label, s=step: csv_bytes([(name, run_series(r, not s))]),
     )
@@ -295,9 +315,17 @@ def _limited_figure(study: Study, spec: FigureSpec) -> PlannedFigure:
         spec.key,
         spec.label,
         f"{spec.label}. {spec.caption}",
-        lambda r=run.result, v=view, x=tuple(extra), t=title, n=name: maker(
-            r, None, view=v, extra=x, title=t, show_limits=True, name=n
-        ),  # fmt: skip
+        FigureRecipe(
+            maker,
+            (run.result, None),
+            {
+                "view": view,
+                "extra": tuple(extra),
+                "title": title,
+                "show_limits": True,
+                "name": name,
+            },
+        ),
         tuple(notes),
         table=lambda p=tuple(pairs), s=step: csv_bytes(
             [(label, run_series(r, not s)) for label, r in p]
@@ -319,7 +347,7 @@ def _scorecard_figure(study: Study) -> PlannedFigure:
         spec.key,
         spec.label,
         f"{spec.label}. {spec.caption}",
-        lambda: pf.scorecard_figure(step_runs, trapezoid_runs, step_view, trapezoid_view),
+        FigureRecipe(pf.scorecard_figure, (step_runs, trapezoid_runs, step_view, trapezoid_view)),
         (
             f"Without thrust limits, as the paper's runs; the step is shown for "
             f"t = 0–{step_view[1]:g} s of {SCENARIOS['step'].duration:g} s, the trapezoid for "
@@ -329,10 +357,11 @@ def _scorecard_figure(study: Study) -> PlannedFigure:
     )
 
 
-def _group(key: str, what: str, draw: Callable, evidence: object, planned: list) -> dict:
-    """The figures ``draw(evidence)`` returns; on failure, one failed entry instead."""
+def _group(key: str, what: str, recipes: Callable, evidence: object, planned: list) -> dict:
+    """The figure recipes ``recipes(evidence)`` returns; on failure, one failed entry instead
+    (a recipe that fails when its figure is built fails that figure alone)."""
     try:
-        return dict(draw(evidence))
+        return dict(recipes(evidence))
     except Exception as error:  # shown as FAILED in the report, never a crash
         planned.append(PlannedFigure(key, what, what, None, error=error_text(error)))
         return {}
@@ -357,7 +386,7 @@ def _overlay(study: Study, spec: FigureSpec) -> PlannedFigure:
         spec.key,
         spec.label,
         f"{spec.label}. {spec.caption}",
-        lambda g=group, s=spec.scenario, v=view: pf.overlay_figure(g, s, view=v),
+        FigureRecipe(pf.overlay_figure, (group, spec.scenario), {"view": view}),
         tuple(notes),
         table=lambda g=group: csv_bytes(
             [(labels[n], run_series(r, True)) for n, r in g.items() if r is not None]
@@ -379,7 +408,7 @@ def plan_figures(study: Study) -> list[PlannedFigure]:
                         spec.key,
                         spec.label,
                         f"{spec.label}. {spec.caption}",
-                        lambda runs=runs: pf.figure3(runs),
+                        FigureRecipe(pf.figure3, (runs,)),
                         table=lambda runs=runs: csv_bytes(
                             [(label, open_loop_series(r)) for label, r in runs.items()]),
                     )
@@ -390,10 +419,10 @@ def plan_figures(study: Study) -> list[PlannedFigure]:
     planned.extend(_overlay(study, spec) for spec in SUPPLEMENTARY_FIGURES)
     planned.extend(_run_figure(study, spec) for spec in controller_figures())
     if study.stability is not None:
-        drawn = _group("stability-figures", "stability figures", stability_figures,
-                       study.stability, planned)  # fmt: skip
-        order = [n for n in STABILITY_FIGURE_TITLES if n in drawn] + [
-            n for n in drawn if n not in STABILITY_FIGURE_TITLES]  # fmt: skip
+        recipes = _group("stability-figures", "stability figures", stability_figure_recipes,
+                         study.stability, planned)  # fmt: skip
+        order = [n for n in STABILITY_FIGURE_TITLES if n in recipes] + [
+            n for n in recipes if n not in STABILITY_FIGURE_TITLES]  # fmt: skip
         for index, name in enumerate(order, 1):
             label = f"Fig. A{index}"
             title = STABILITY_FIGURE_TITLES.get(name, name.replace("_", " "))
@@ -402,13 +431,13 @@ def plan_figures(study: Study) -> list[PlannedFigure]:
                     f"stability-{name}".replace("_", "-"),
                     label,
                     f"{label}. Stability evidence: {title}",
-                    lambda f=drawn[name]: f,
+                    recipes[name],
                 )
             )
     if study.robustness is not None:
-        drawn = _group("robustness-figures", "robustness figures", robustness_figures,
-                       study.robustness, planned)  # fmt: skip
-        for index, (name, figure) in enumerate(drawn.items(), 1):
+        recipes = _group("robustness-figures", "robustness figures", robustness_figure_recipes,
+                         study.robustness, planned)  # fmt: skip
+        for index, (name, recipe) in enumerate(recipes.items(), 1):
             label = f"Fig. R{index}"
             title = ROBUSTNESS_FIGURE_TITLES.get(name, name.replace("_", " "))
             planned.append(
@@ -416,7 +445,7 @@ def plan_figures(study: Study) -> list[PlannedFigure]:
                     f"robustness-{name}".replace("_", "-"),
                     label,
                     f"{label}. Robustness: {title}",
-                    lambda f=figure: f,
+                    recipe,
                 )
             )
     return planned

@@ -22,10 +22,11 @@ from __future__ import annotations
 import io
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import matplotlib
 import numpy as np
@@ -48,6 +49,10 @@ __all__ = [
     "figure_png",
     "figure_svg",
     "png_size",
+    "png_pixels",
+    "sized",
+    "declared_size",
+    "FigureRecipe",
     "save_figure",
 ]
 
@@ -213,9 +218,35 @@ def _png(fig: Figure) -> bytes:
     return png.getvalue()
 
 
+#: matplotlib's allowance for floating-point error when its canvas truncates a figure's size to
+#: whole pixels (``FigureCanvasBase.get_width_height``: since 3.10 a size within 1e-8 of a pixel
+#: is rounded up, before it is truncated).
+_PIXEL_TOLERANCE = 1e-8 if matplotlib.__version_info__[:2] >= (3, 10) else 0.0
+
+
+def png_pixels(size: tuple[float, float]) -> tuple[int, int]:
+    """Width and height in pixels of :func:`figure_png`'s PNG of a figure of ``size``, without
+    the figure: the size at :data:`PNG_DPI`, truncated as the Agg canvas truncates it.
+
+    Parameters
+    ----------
+    size : (float, float)
+        The figure's width and height, in (its ``figsize``, ``get_size_inches()``).
+
+    Returns
+    -------
+    (int, int)
+        Pixels: 4.52 in at 150 dpi is 678 pixels (the canvas's rounding), not
+        ``int(677.999…)``.
+    """
+    # the product as the figure's bounding box makes it (an affine scale by the dpi), then the
+    # canvas's own truncation; a test holds the two equal over figure sizes
+    return tuple(int(float(inches) * PNG_DPI + _PIXEL_TOLERANCE) for inches in size)
+
+
 def png_size(fig: Figure) -> tuple[int, int]:
     """Width and height in pixels of :func:`figure_png`'s PNG of ``fig``, known before it is
-    rendered: the figure's size at :data:`PNG_DPI`, truncated as the Agg canvas truncates it.
+    rendered: :func:`png_pixels` of its size.
 
     Parameters
     ----------
@@ -225,17 +256,75 @@ def png_size(fig: Figure) -> tuple[int, int]:
     -------
     (int, int)
     """
-    if not isinstance(fig.canvas, FigureCanvasAgg):
-        FigureCanvasAgg(fig)
-    dpi = fig.dpi
-    try:
-        # the canvas's own rounding (matplotlib ≥ 3.10 rounds up sizes within 1e-8 of a
-        # pixel: 4.52 in at 150 dpi is 678 pixels, not int(677.999…)), at the PNG's dpi
-        fig.dpi = PNG_DPI
-        width, height = fig.canvas.get_width_height(physical=True)
-    finally:
-        fig.dpi = dpi
-    return int(width), int(height)
+    width, height = fig.get_size_inches()
+    return png_pixels((width, height))
+
+
+_Draw = TypeVar("_Draw", bound=Callable[..., Figure])
+
+
+def sized(width: float, height: float) -> Callable[[_Draw], _Draw]:
+    """Declare the size of every figure a drawing function returns.
+
+    The function builds its figure at ``draw.figure_size`` and the report reads the same
+    attribute (:func:`declared_size`) to lay its PDF out before the figure exists: one place
+    for the numbers.
+
+    Parameters
+    ----------
+    width, height : float
+        in.
+
+    Returns
+    -------
+    callable
+        A decorator that sets ``figure_size`` on the function and returns it unchanged.
+    """
+    size = (float(width), float(height))
+
+    def declare(draw: _Draw) -> _Draw:
+        draw.figure_size = size  # type: ignore[attr-defined]
+        return draw
+
+    return declare
+
+
+def declared_size(draw: Callable[..., Figure]) -> tuple[float, float] | None:
+    """The figure size ``draw`` declares with :func:`sized`, in (None if it declares none)."""
+    return getattr(draw, "figure_size", None)
+
+
+@dataclass(frozen=True)
+class FigureRecipe:
+    """A figure as data: a module-level drawing function and its arguments, built only when
+    called.
+
+    Unlike the figure it makes, a recipe is small to pickle (its arguments are results and
+    evidence, arrays mostly), so a worker process can build and render the figure itself;
+    its size (:attr:`size`) is known without building it.
+
+    Attributes
+    ----------
+    draw : callable
+        A module-level function (pickled by name) returning a
+        :class:`~matplotlib.figure.Figure`, declaring its size with :func:`sized`.
+    args : tuple
+    kwargs : mapping
+        Its arguments (picklable).
+    """
+
+    draw: Callable[..., Figure]
+    args: tuple[Any, ...] = ()
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def size(self) -> tuple[float, float] | None:
+        """The figure's width and height, in, as ``draw`` declares it (None: undeclared)."""
+        return declared_size(self.draw)
+
+    def __call__(self) -> Figure:
+        """Build the figure."""
+        return self.draw(*self.args, **self.kwargs)
 
 
 def figure_png(fig: Figure) -> bytes:
