@@ -1,4 +1,5 @@
-"""Figures: structure, honest marking of diverged runs and chattering, deterministic bytes."""
+"""Figures: structure, honest marking of diverged runs and chattering, deterministic bytes, and
+a PNG's pixel size known from the figure's size alone."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import io
 import matplotlib
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from quadanalysis.config import load_config
@@ -21,7 +25,15 @@ from quadanalysis.figures.paper_figures import (
     step_figure,
     tracking_figure,
 )
-from quadanalysis.figures.style import figure_bytes, save_figure
+from quadanalysis.figures.style import (
+    PNG_DPI,
+    FigureRecipe,
+    figure_bytes,
+    png_pixels,
+    png_size,
+    save_figure,
+    sized,
+)
 from quadanalysis.scenarios import open_loop_runs, run_scenario
 
 
@@ -194,3 +206,40 @@ def test_limits_notes_name_every_run_beyond_the_limits_in_one_sentence():
     assert limits_notes([(_limits(0.0, 0.0), "MPC"), (None, "LQR")]) is None
     # one run: the sentence it always had
     assert limits_note(*runs[2]) == limits_notes(runs[2:])
+
+
+#: Figure sizes, in: any, and those a whole number of pixels (or a rounding error off one) at
+#: the PNG's dpi, where truncating and rounding part ways.
+_INCHES = st.one_of(
+    st.floats(0.01, 60.0, allow_nan=False),
+    st.integers(1, 9000).map(lambda pixels: pixels / PNG_DPI),
+    st.integers(1, 9000).map(lambda pixels: (pixels - 1e-9) / PNG_DPI),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(width=_INCHES, height=_INCHES)
+@example(width=7.0, height=4.52)  # 677.99999999999994 pixels: the canvas makes it 678
+@example(width=7.0, height=6.6)
+def test_png_pixels_is_the_canvas_s_size_at_the_png_dpi(width, height):
+    fig = Figure(figsize=(width, height), dpi=PNG_DPI)
+    expected = FigureCanvasAgg(fig).get_width_height(physical=True)
+    assert png_pixels((width, height)) == expected
+    shown = Figure(figsize=(width, height))  # at the screen's dpi: png_size is at the PNG's
+    assert png_size(shown) == expected
+
+
+@sized(3.0, 1.5)
+def _sized_figure(title: str) -> Figure:
+    fig = Figure(figsize=_sized_figure.figure_size)
+    fig.suptitle(title)
+    return fig
+
+
+def test_a_recipe_builds_its_figure_when_called_at_the_size_it_declares():
+    recipe = FigureRecipe(_sized_figure, ("a title",))
+    assert recipe.size == (3.0, 1.5)
+    fig = recipe()
+    assert fig.get_suptitle() == "a title"
+    assert tuple(fig.get_size_inches()) == recipe.size
+    assert FigureRecipe(lambda: Figure()).size is None  # a function that declares none

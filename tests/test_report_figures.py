@@ -1,14 +1,21 @@
 """Every figure of a report, as the report draws it: text at least 8 pt in print, legends off
 the data, one colour per controller, step plots fitted to their transient, the root locus dense
-where its branches turn, and each figure's CSV holding what it plots.
+where its branches turn, and each figure's CSV holding what it plots; each figure planned as a
+recipe that declares its size, builds nothing until drawn and renders on a worker as here.
 
 The light study of the suite's shared report build (the report's code path: ``plan_figures``).
 """
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import csv
+import dataclasses
+import functools
 import io
+import multiprocessing
+import pickle
 import re
 from pathlib import Path
 
@@ -21,10 +28,14 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.text import Text
 
+from quadanalysis import report
 from quadanalysis.controllers.registry import REGISTRY
 from quadanalysis.figures import paper_figures as pf
+from quadanalysis.figures import robustness_figures as rf
+from quadanalysis.figures import stability_figures as sf
 from quadanalysis.figures.study_figures import plan_figures
-from quadanalysis.figures.style import style_context
+from quadanalysis.figures.style import FigureRecipe, figure_bytes, png_size, style_context
+from quadanalysis.report_pdf import png_size_of
 from quadanalysis.scenarios import SCENARIOS
 
 CSS = Path(__file__).resolve().parent.parent / "templates" / "style.css"
@@ -219,3 +230,86 @@ def test_physical_limits_flagged_on_figure_and_caption(drawn):
     planned, fig = drawn["fig6_limited"]
     labels = [line.get_label() for line in fig.axes[0].get_lines()]
     assert any("tanh" in label for label in labels)  # the practical SMC beside the paper's
+
+
+# ------------------------------------------------------------------ recipes and their sizes
+
+
+def test_every_figure_declares_the_size_it_is_built_at(drawn):
+    for key, (planned, fig) in drawn.items():
+        assert isinstance(planned.draw, FigureRecipe), key
+        assert planned.size == tuple(fig.get_size_inches()), key
+        assert planned.png_size == png_size(fig), key
+
+
+def test_the_declared_sizes_are_those_of_the_report_s_pngs(light_report, study):
+    images = light_report.collected[1]
+    planned = plan_figures(study)
+    assert {p.key for p in planned} == set(images)
+    for p in planned:
+        assert png_size_of(images[p.key]["png"]) == p.png_size, p.key
+
+
+def test_every_recipe_renders_on_a_worker_as_in_this_process(light_report, study):
+    """Each recipe, pickled to another process and built and rendered there by the report's
+    worker function, gives the bytes of its figure built and rendered here (and the bytes of
+    the report's build)."""
+    planned = plan_figures(study)
+    for p in planned:  # whole through a round trip: the function by name, the same size
+        copy = pickle.loads(pickle.dumps(p.draw))
+        assert copy.draw is p.draw.draw and copy.size == p.size, p.key
+    # one worker, rendering while this process renders the same figures
+    spawn = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        there = {p.key: pool.submit(report._draw_figure_worker, p.draw) for p in planned}
+        for p in planned:
+            here = figure_bytes(p.draw())
+            assert there[p.key].result(timeout=600) == here, p.key
+            assert {k: light_report.collected[1][p.key][k] for k in here} == here, p.key
+
+
+class _Deferred(concurrent.futures.Executor):
+    """Keeps what is submitted, runs nothing (the figures' workers, stood in for)."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def submit(self, fn, /, *args, **kwargs):
+        self.calls.append((fn, args))
+        return concurrent.futures.Future()
+
+
+def test_planning_twice_builds_each_stability_and_robustness_figure_at_most_once(
+    study, monkeypatch
+):
+    """The report plans the figures twice (before the robustness campaign and after it): no
+    figure is built by planning, none here when it goes to a worker, and each stability and
+    robustness figure once, by the worker that renders it."""
+    built: collections.Counter = collections.Counter()
+    for module, names in (
+        (sf, ("root_locus_figure", "bode_figure", "nyquist_figure", "mpc_lyapunov_figure",
+              "smc_lyapunov_figure", "pole_zero_figure")),
+        (rf, ("monte_carlo_figure", "sweep_figure", "stability_bound_figure", "coupled_figure")),
+    ):  # fmt: skip
+        for name in names:
+            original = getattr(module, name)
+
+            @functools.wraps(original)  # keeps its declared size
+            def counting(*args, _original=original, _name=name, **kwargs):
+                built[_name] += 1
+                return _original(*args, **kwargs)
+
+            monkeypatch.setattr(module, name, counting)
+    executor = _Deferred()
+    rendering = report._FigureRendering(executor, 2, lambda: 0)  # the workers free
+    before = plan_figures(dataclasses.replace(study, robustness=None))
+    rendering.draw(before, here=True)
+    after = plan_figures(study)
+    rendering.draw(after)
+    assert not built  # neither planning nor sending built a figure here
+    keys = [p.key for p in after if p.key.startswith(("stability-", "robustness-"))]
+    assert len(keys) == 10 and all(p.key in rendering.entries for p in after)
+    assert [fn for fn, _ in executor.calls] == [report._draw_figure_worker] * len(after)
+    for _fn, (recipe,) in executor.calls:
+        recipe()  # as each worker builds its figure
+    assert built == collections.Counter({name: 1 for name in built}) and len(built) == 10

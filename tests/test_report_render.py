@@ -16,10 +16,13 @@ from PIL import Image
 
 from quadanalysis.figures.style import (
     PNG_DPI,
+    FigureRecipe,
     figure_bytes,
     figure_png,
     figure_svg,
     new_figure,
+    png_size,
+    sized,
     style_context,
 )
 from quadanalysis.report_pdf import _png_passthrough, png_pixel_data
@@ -290,6 +293,8 @@ class _RecordingExecutor(concurrent.futures.Executor):
         import pickle
 
         title = args[0]._suptitle.get_text() if args and hasattr(args[0], "_suptitle") else ""
+        if args and isinstance(args[0], FigureRecipe):  # a figure still to build: its title
+            title = f"recipe {args[0].args[0]}"
         self.log.append((fn.__name__, title))
         future: concurrent.futures.Future = concurrent.futures.Future()
         future.set_result(fn(*pickle.loads(pickle.dumps(args)), **kwargs))
@@ -334,6 +339,73 @@ def test_shared_rendering_gives_the_bytes_of_one_process_and_svgs_last():
     assert {k: dict(v.resolved() if hasattr(v, "resolved") else v) for k, v in images.items()} == (
         expected[1]
     )
+
+
+@sized(4.0, 2.5)
+def _titled_figure(title: str):
+    """:func:`_figure` (4 in by 2.5 in) titled, as a recipe's drawing function."""
+    fig = _figure()
+    fig.suptitle(title)
+    return fig
+
+
+def _recipe_planned(key: str, recipe=None):
+    from quadanalysis.figures.study_figures import PlannedFigure
+
+    return PlannedFigure(key, key, key, recipe or FigureRecipe(_titled_figure, (key,)))
+
+
+def test_a_recipe_goes_to_a_worker_whole_its_size_from_its_declaration():
+    from quadanalysis.report import _FigureRendering
+
+    keys = ["a", "b", "c"]
+    alone = _FigureRendering(None)
+    alone.draw([_recipe_planned(k) for k in keys])
+    expected = alone.finish(keys)
+
+    busy = [2]
+    executor = _RecordingExecutor()
+    rendering = _FigureRendering(executor, 2, lambda: busy[0])
+    rendering.draw([_recipe_planned("a")], here=True)  # both workers busy: built here
+    busy[0] = 0
+    rendering.draw([_recipe_planned(k) for k in keys])
+    # b and c sent as recipes (built on the worker), a's SVG from the figure built here
+    assert executor.log == [("_draw_figure_worker", "recipe b"),
+                            ("_draw_figure_worker", "recipe c")]  # fmt: skip
+    assert [key for key, _ in rendering.svg_later] == ["a"]
+    sizes = {k: png_size(_titled_figure(k)) for k in keys}
+    assert rendering.sizes == sizes == {k: (600, 375) for k in keys}
+    entries, images = rendering.finish(keys)
+    assert entries == expected[0]
+    assert {k: dict(v.resolved() if hasattr(v, "resolved") else v) for k, v in images.items()} == (
+        expected[1]
+    )
+
+
+def test_a_recipe_failing_on_a_worker_fails_its_figure_alone():
+    """A recipe that raises where it is built, on a worker process: that figure is FAILED with
+    the error and where it was raised there, no file; the others render as here."""
+    import multiprocessing
+    from types import SimpleNamespace
+
+    from quadanalysis.figures.stability_figures import mpc_lyapunov_figure
+    from quadanalysis.report import _FigureRendering
+
+    no_trajectory = FigureRecipe(mpc_lyapunov_figure, (SimpleNamespace(trajectory=None),))
+    planned = [_recipe_planned("a"), _recipe_planned("b", no_trajectory), _recipe_planned("c")]
+    spawn = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        rendering = _FigureRendering(pool)
+        rendering.draw(planned)
+        assert set(rendering.pending) == {"a", "b", "c"}  # none built here
+        entries, images = rendering.finish(["a", "b", "c"])
+    failed = entries["b"]
+    assert failed["status"] == "failed" and failed["files"] == {} and "b" not in images
+    assert failed["error"].startswith("ValueError: mpc has no simulated trajectory")
+    assert "stability_figures.py" in failed["error"] and "in mpc_lyapunov_figure" in failed["error"]
+    for key in ("a", "c"):
+        assert entries[key]["status"] == "ok" and entries[key]["error"] is None
+        assert images[key] == figure_bytes(_titled_figure(key))
 
 
 def test_figures_by_name_takes_the_images_out_of_the_html():

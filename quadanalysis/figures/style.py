@@ -4,6 +4,11 @@ Figures are built as :class:`matplotlib.figure.Figure` objects (never through ``
 its global state) and rendered by the Agg canvas (PNG) and the SVG backend directly, so no GUI
 backend is ever selected and two runs give byte-identical files.
 
+A figure can also be handled before it exists: each drawing function declares its size
+(:func:`sized`), a :class:`FigureRecipe` (the function and its arguments) builds it when
+called, in whichever process renders it, and :func:`png_pixels` gives its PNG's pixel size
+from the declared size alone.
+
 Choices
 -------
 * ``svg.fonttype = "path"``: every glyph is written as a path. The SVG then looks the same in
