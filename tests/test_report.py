@@ -506,6 +506,31 @@ def test_a_figure_failing_after_the_layout_renders_html_and_pdf_again(cached_col
     assert "html" in seen
 
 
+def test_a_png_of_another_size_than_declared_renders_the_pdf_the_plain_way(
+    cached_collect, monkeypatch
+):
+    """The PDF is laid out from the figures' declared sizes before their PNGs exist: one
+    declared a pixel off its PNG (a drawing function's size out of step with its declaration)
+    is refused when the PNG is written in, and the PDF is rendered the plain way."""
+    pytest.importorskip("weasyprint")
+    monkeypatch.setattr(report, "render_pdf", lambda html: b"%PDF plain " + html[-40:].encode())
+    results, images = copy.deepcopy(cached_collect)
+
+    class DeclaredOff(_StillRendering):
+        def draft(self):
+            drafted, sizes = super().draft()
+            width, height = sizes["fig4"]
+            sizes["fig4"] = (width, height + 1)
+            return drafted, sizes
+
+    steps: list[str] = []
+    out = report._render(DeclaredOff((results, images), (results, images)), ("html", "pdf"),
+                         steps.append)  # fmt: skip
+    html = report.render_html(results, images)
+    assert out[2] == html and out[3] == b"%PDF plain " + html[-40:].encode() and out[4] is None
+    assert steps == ["render HTML", "lay out PDF", "write PDF", "render HTML", "render PDF"]
+
+
 def test_markup_in_config_is_escaped(tmp_path, cached_collect, monkeypatch):
     config = parse_config("# <script>alert('x')</script>\n", path="<script>evil</script>.toml")
     collected = copy.deepcopy(cached_collect)
