@@ -27,16 +27,20 @@ from __future__ import annotations
 import io
 import os
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
 import matplotlib
 import numpy as np
+from matplotlib import category, ticker
+from matplotlib.axis import XAxis, YAxis
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 
 __all__ = [
     "FIGURE_WIDTH",
@@ -173,6 +177,347 @@ def new_figure(width: float = FIGURE_WIDTH, height: float = 4.6) -> Figure:
     return fig
 
 
+# --------------------------------------------------------------------------------------------
+# Work repeated between the layout, the PNG draw and the SVG draw of one figure
+# --------------------------------------------------------------------------------------------
+#
+# The constrained layout measures the figure twice, then the PNG and the SVG draw it; inside
+# each of these four passes matplotlib recomputes the same things several times: an axis's
+# ticks (locator, formatter, tick positions and label strings) each time a bounding box, a
+# title, a label or a spine asks for them (about six times an axis a pass), and a text's
+# layout (font lookups, font metrics tables, alignment) each time its extent is measured or it
+# is drawn. While a figure renders, nothing changes those results except what they are
+# computed from (view limits, axes sizes, dpi, the renderer, the tick label strings), so
+# :func:`_render_memo` remembers them, keyed on exactly those inputs: what a pass computes
+# again is what matplotlib would have computed, and every byte stays the same.
+#
+# All of this goes through private matplotlib API (``Axis._update_ticks``,
+# ``Axis._get_ticklabel_bboxes``, ``Text._get_layout``), present from 3.8 to 3.11. Each piece
+# checks that what it replaces is there, with the signature it expects, and otherwise leaves
+# matplotlib alone: the figure then renders on matplotlib's own path, as before.
+
+#: Locators whose ticks depend only on their axis's view and data intervals, smallest positive
+#: datum, tick space and scale, and on their own parameters (all fixed while a figure renders).
+#: Exact types: a subclass may compute anything.
+_PURE_LOCATORS: frozenset[type] = frozenset(
+    {ticker.NullLocator, ticker.FixedLocator, ticker.IndexLocator, ticker.LinearLocator,
+     ticker.MultipleLocator, ticker.MaxNLocator, ticker.AutoLocator, ticker.AutoMinorLocator,
+     ticker.LogLocator, ticker.SymmetricalLogLocator, category.StrCategoryLocator}
+)  # fmt: skip
+#: Formatters whose labels depend only on the tick locations they are given and the same
+#: inputs as :data:`_PURE_LOCATORS` (a ``FuncFormatter``'s function is taken to be pure).
+_PURE_FORMATTERS: frozenset[type] = frozenset(
+    {ticker.NullFormatter, ticker.FixedFormatter, ticker.FuncFormatter,
+     ticker.FormatStrFormatter, ticker.StrMethodFormatter, ticker.ScalarFormatter,
+     ticker.EngFormatter, ticker.PercentFormatter, ticker.LogFormatter,
+     ticker.LogFormatterExponent, ticker.LogFormatterMathtext, ticker.LogFormatterSciNotation,
+     category.StrCategoryFormatter}
+)  # fmt: skip
+
+
+class _FigureTicks:
+    """What the tick memos of one figure's axes share: who last ran each formatter, and the
+    tick space of each axis at each geometry."""
+
+    def __init__(self) -> None:
+        #: id(formatter) → the record of the last real update that ran it (a ticker may be
+        #: shared between axes)
+        self.owners: dict[int, _TickRecord] = {}
+        self._spaces: dict[tuple, int] = {}
+
+    def inputs(self, axis: Any) -> tuple:
+        """What a locator or formatter of :data:`_PURE_LOCATORS` / :data:`_PURE_FORMATTERS`
+        set on ``axis`` reads from it: its view and data intervals, smallest positive datum and
+        tick space.
+
+        ``get_tick_space`` (a font lookup and a transform, most of the cost of this key) is a
+        function of the axes' box in pixels and the dpi (its tick label size and the rcParams
+        are fixed while a figure renders), remembered for each.
+        """
+        axes = axis.axes
+        geometry = (axis, tuple(axes.bbox.bounds), axes.figure.dpi)
+        space = self._spaces.get(geometry)
+        if space is None:
+            space = self._spaces[geometry] = axis.get_tick_space()
+        return (
+            tuple(axis.get_view_interval()),
+            tuple(axis.get_data_interval()),
+            axis.get_minpos(),
+            space,
+        )
+
+
+class _TickRecord:
+    """The ticks one real ``_update_ticks`` call of an axis left, and what they came from."""
+
+    __slots__ = ("key", "major_list", "minor_list", "sizes", "ticks", "bboxes")
+
+    def __init__(self, key: tuple, major_list: Any, minor_list: Any, ticks: list) -> None:
+        self.key = key
+        self.major_list, self.minor_list = major_list, minor_list
+        self.sizes = (len(major_list or ()), len(minor_list or ()))
+        self.ticks = ticks
+        #: ``_get_ticklabel_bboxes`` results for these ticks: (renderer, dpi, geometry) → lists
+        self.bboxes: dict[tuple, tuple[list, list]] = {}
+
+
+class _AxisMemo:
+    """Remembers an axis's last tick update while one figure renders, and the tick labels'
+    extents measured for it.
+
+    ``Axis._update_ticks`` runs the locator and the formatter and writes every tick's position
+    and label: its result is a function of the axis inputs of its tickers
+    (:meth:`_FigureTicks.inputs`; tickers shared between axes read the axis they were set
+    on). A call with the inputs of the previous one returns its ticks again, if those ticks
+    still hold its positions and labels (the axis's tick lists are the same objects, of the
+    same lengths) and the formatter still holds its state (its ``get_offset()`` is read after
+    the update: the last real update of a formatter shared with another axis must have been
+    this one's).
+
+    ``Axis._get_ticklabel_bboxes`` measures the tick labels: a function of those ticks, the
+    renderer, the dpi and the axes' pixel box and view limits (the labels' transform).
+    """
+
+    def __init__(self, axis: Any, shared: _FigureTicks) -> None:
+        self.axis = axis
+        self.shared = shared
+        self.owners = shared.owners
+        self.record: _TickRecord | None = None
+        cls = type(axis)
+        self._update_ticks = cls._update_ticks
+        self._get_ticklabel_bboxes = cls._get_ticklabel_bboxes
+
+    def _key(self) -> tuple | None:
+        axis = self.axis
+        major, minor = axis.major, axis.minor
+        tickers = (major.locator, major.formatter, minor.locator, minor.formatter)
+        if (type(tickers[0]) not in _PURE_LOCATORS or type(tickers[2]) not in _PURE_LOCATORS
+                or type(tickers[1]) not in _PURE_FORMATTERS
+                or type(tickers[3]) not in _PURE_FORMATTERS):  # fmt: skip
+            return None
+        axes = [axis]
+        for item in tickers:
+            other = getattr(item, "axis", None)
+            if other is not None and all(other is not seen for seen in axes):
+                axes.append(other)
+        return (*tickers, *(self.shared.inputs(a) for a in axes))
+
+    def update_ticks(self, *args: Any, **kwargs: Any) -> list:
+        """``Axis._update_ticks``, remembered."""
+        axis = self.axis
+        key = None if args or kwargs else self._key()
+        if key is None:  # an unknown ticker, or a call this memo does not know
+            self.record = None
+            self.owners.pop(id(axis.major.formatter), None)
+            self.owners.pop(id(axis.minor.formatter), None)
+            return self._update_ticks(axis, *args, **kwargs)
+        record = self.record
+        state = vars(axis)
+        if (
+            record is not None
+            and record.key == key
+            and state.get("majorTicks") is record.major_list
+            and state.get("minorTicks") is record.minor_list
+            and (len(record.major_list or ()), len(record.minor_list or ())) == record.sizes
+            and self.owners.get(id(axis.major.formatter)) is record
+            and self.owners.get(id(axis.minor.formatter)) is record
+        ):
+            return list(record.ticks)
+        ticks = self._update_ticks(axis)
+        record = _TickRecord(key, state.get("majorTicks"), state.get("minorTicks"), list(ticks))
+        self.record = record
+        self.owners[id(axis.major.formatter)] = record
+        self.owners[id(axis.minor.formatter)] = record
+        return ticks
+
+    def get_ticklabel_bboxes(self, ticks: Any, renderer: Any, *args: Any, **kwargs: Any) -> Any:
+        """``Axis._get_ticklabel_bboxes``, remembered for the ticks of the current record."""
+        axis = self.axis
+        record = self.record
+        if args or kwargs or record is None or list(ticks) != record.ticks:
+            return self._get_ticklabel_bboxes(axis, ticks, renderer, *args, **kwargs)
+        axes = axis.axes
+        key = (renderer, getattr(renderer, "dpi", None), axes.figure.dpi,
+               tuple(axes.bbox.bounds), tuple(axes.viewLim.bounds))  # fmt: skip
+        found = record.bboxes.get(key)
+        if found is None:
+            found = self._get_ticklabel_bboxes(axis, ticks, renderer)
+            record.bboxes[key] = found
+        # copies: a caller may change a box it is given
+        return tuple([box.frozen() for box in boxes] for boxes in found)
+
+
+def _axis_memos(fig: Figure) -> list[Any]:
+    """The axes of ``fig`` whose ticks :class:`_AxisMemo` can remember: x and y axes of
+    rectilinear axes, with matplotlib's methods (not replaced on the instance)."""
+    axes = list(fig.axes)
+    for sub in getattr(fig, "subfigs", ()):
+        axes.extend(sub.axes)  # nested subfigures are left to matplotlib
+    found = []
+    for ax in axes:
+        if getattr(ax, "name", None) != "rectilinear":
+            continue
+        for axis in (ax.xaxis, ax.yaxis):
+            if type(axis) in (XAxis, YAxis) and not (
+                {"_update_ticks", "_get_ticklabel_bboxes"} & vars(axis).keys()
+            ):
+                found.append(axis)
+    return found
+
+
+def _tick_memo_available() -> bool:
+    """The private API :class:`_AxisMemo` replaces is there, as it expects it."""
+    import inspect
+
+    try:
+        update = inspect.signature(XAxis._update_ticks)
+        bboxes = inspect.signature(XAxis._get_ticklabel_bboxes)
+    except (AttributeError, TypeError, ValueError):
+        return False
+    return list(update.parameters) == ["self"] and list(bboxes.parameters) == [
+        "self",
+        "ticks",
+        "renderer",
+    ]
+
+
+@contextmanager
+def _tick_memo(fig: Figure) -> Iterator[None]:
+    """Remember the ticks and tick label extents of ``fig``'s axes while the block runs
+    (:class:`_AxisMemo`); nothing if matplotlib's private API is not as expected."""
+    if not _tick_memo_available():
+        yield
+        return
+    shared = _FigureTicks()
+    patched = []
+    try:
+        for axis in _axis_memos(fig):
+            memo = _AxisMemo(axis, shared)
+            # instance attributes, found before the class's methods; removed afterwards
+            axis._update_ticks = memo.update_ticks
+            axis._get_ticklabel_bboxes = memo.get_ticklabel_bboxes
+            patched.append(axis)
+        yield
+    finally:
+        for axis in patched:
+            vars(axis).pop("_update_ticks", None)
+            vars(axis).pop("_get_ticklabel_bboxes", None)
+
+
+#: Open :func:`_text_layout_memo` blocks (in any thread), ``Text._get_layout`` as it was
+#: before the first, and the layouts remembered meanwhile.
+_layout_lock = threading.Lock()
+_layout_users = 0
+_layout_original: Callable[..., Any] | None = None
+_layout_results: dict[tuple, Any] = {}
+
+
+def _layout_key(text: Text, renderer: Any) -> tuple:
+    """Everything ``Text._get_layout`` reads (matplotlib 3.8-3.11) besides the rcParams: the
+    text, its font, rotation, alignments, line spacing and math parsing, the renderer and the
+    dpi. (The font enters by its hash, as in matplotlib's own text metrics cache, whose
+    ``FontProperties`` keys compare by hash.)"""
+    return (
+        text,
+        renderer,
+        getattr(renderer, "dpi", None),
+        getattr(text.figure, "dpi", None),
+        text.get_text(),
+        text.get_rotation(),
+        text.get_rotation_mode(),
+        text.get_horizontalalignment(),
+        text.get_verticalalignment(),
+        getattr(text, "_multialignment", None),
+        getattr(text, "_linespacing", None),
+        getattr(text, "_parse_math", None),
+        text.get_usetex(),
+        hash(text.get_fontproperties()),
+    )
+
+
+def _remembering_layout(original: Callable[..., Any]) -> Callable[..., Any]:
+    """``Text._get_layout`` (``original``), remembered in :data:`_layout_results`.
+
+    A wrapped text (its lines depend on where it is) and a call of another signature go to
+    ``original`` every time.
+    """
+
+    def _get_layout(text: Text, renderer: Any, *args: Any, **kwargs: Any) -> Any:
+        if args or kwargs or text.get_wrap():
+            return original(text, renderer, *args, **kwargs)
+        key = _layout_key(text, renderer)
+        found = _layout_results.get(key)
+        if found is None:
+            found = original(text, renderer)
+            _layout_results[key] = found
+        bbox, lines, corner = found
+        return bbox.frozen(), list(lines), corner  # copies of what a caller could change
+
+    _get_layout.remembers = original  # type: ignore[attr-defined]
+    return _get_layout
+
+
+def _text_layout_available() -> bool:
+    """``Text._get_layout`` is there, with the signature :func:`_remembering_layout` expects."""
+    import inspect
+
+    try:
+        parameters = list(inspect.signature(Text._get_layout).parameters)
+    except (AttributeError, TypeError, ValueError):
+        return False
+    return parameters == ["self", "renderer"]
+
+
+@contextmanager
+def _text_layout_memo() -> Iterator[None]:
+    """Remember ``Text._get_layout`` results while the block runs (:func:`_layout_key`; the
+    rcParams are those of :func:`style_context` throughout); nothing if matplotlib's private
+    API is not as expected.
+
+    The class's method is replaced (texts are created during a draw: new tick labels), by the
+    first of blocks that nest or overlap across threads, and restored, the results dropped, by
+    the last.
+    """
+    global _layout_users, _layout_original
+    with _layout_lock:
+        active = _layout_users > 0 or _text_layout_available()
+        if active:
+            if _layout_users == 0:
+                _layout_original = Text._get_layout
+                Text._get_layout = _remembering_layout(_layout_original)
+            _layout_users += 1
+    try:
+        yield
+    finally:
+        if active:
+            with _layout_lock:
+                _layout_users -= 1
+                if _layout_users == 0:
+                    Text._get_layout = _layout_original
+                    _layout_original = None
+                    _layout_results.clear()
+
+
+#: Set False to render every figure on matplotlib's own path (tests compare the two).
+RENDER_MEMO = True
+
+
+@contextmanager
+def _render_memo(fig: Figure) -> Iterator[None]:
+    """Remember, while ``fig`` renders, what its layout and drawings would compute again
+    (:func:`_tick_memo`, :func:`_text_layout_memo`); the bytes are those of matplotlib's path.
+    A figure with ``draw_event`` callbacks (code that could change it between the passes)
+    renders on matplotlib's path."""
+    callbacks = getattr(getattr(fig.canvas, "callbacks", None), "callbacks", {})
+    if not RENDER_MEMO or callbacks.get("draw_event"):
+        yield
+        return
+    with ExitStack() as stack:
+        stack.enter_context(_tick_memo(fig))
+        stack.enter_context(_text_layout_memo())
+        yield
+
+
 def _lay_out(fig: Figure) -> None:
     """Run ``fig``'s layout engine once, as ``savefig`` at :data:`PNG_DPI` would, and switch
     the engine off so that the drawings that follow keep that layout.
@@ -204,6 +549,10 @@ def _png(fig: Figure) -> bytes:
     off the alpha and compressing both again. A pixel that is not opaque (a transparent face)
     is composited on white, as a viewer would show it. zlib level 1: encoding at the default
     level was 40 % of a figure's PNG time, for files about 10 % smaller.
+
+    The RGB image is unpacked by Pillow from the canvas's RGBA buffer as it is (raw mode
+    ``RGBX``: the fourth byte skipped), the same pixels as numpy's ``rgba[..., :3]`` copied
+    to a contiguous array and handed to ``Image.fromarray``, in a tenth of the time.
     """
     from PIL import Image
 
@@ -212,11 +561,13 @@ def _png(fig: Figure) -> bytes:
     _lay_out(fig)
     fig.savefig(io.BytesIO(), format="rgba", dpi=PNG_DPI)
     rgba = np.asarray(fig.canvas.buffer_rgba())
-    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
+    size = (rgba.shape[1], rgba.shape[0])
     if rgba[..., 3].min() < 255:
-        face = Image.new("RGBA", image.size, "white")
+        face = Image.new("RGBA", size, "white")
         image = Image.alpha_composite(face, Image.fromarray(np.ascontiguousarray(rgba), "RGBA"))
         image = image.convert("RGB")
+    else:
+        image = Image.frombytes("RGB", size, np.ascontiguousarray(rgba), "raw", "RGBX")
     png = io.BytesIO()
     # no text chunk (PNG_METADATA: no "Software"), the resolution as matplotlib writes it
     image.save(png, format="png", dpi=(PNG_DPI, PNG_DPI), compress_level=PNG_COMPRESSION)
@@ -336,17 +687,21 @@ def figure_png(fig: Figure) -> bytes:
     """Render ``fig`` to PNG (running its layout), and leave it ready for :func:`figure_svg`
     with that layout kept: the SVG of a figure rendered this way, in this process or after
     pickling in another, is the one :func:`figure_bytes` gives."""
-    with style_context():
+    with style_context(), _render_memo(fig):
         png = _png(fig)
     return png
 
 
+def _svg(fig: Figure) -> bytes:
+    svg = io.BytesIO()
+    fig.savefig(svg, format="svg", metadata=dict(SVG_METADATA))
+    return svg.getvalue()
+
+
 def figure_svg(fig: Figure) -> bytes:
     """Render a figure :func:`figure_png` has rendered to SVG."""
-    with style_context():
-        svg = io.BytesIO()
-        fig.savefig(svg, format="svg", metadata=dict(SVG_METADATA))
-    return svg.getvalue()
+    with style_context(), _render_memo(fig):
+        return _svg(fig)
 
 
 def figure_bytes(fig: Figure) -> dict[str, bytes]:
@@ -364,15 +719,16 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
     with style_context():
         # The PNG ran the layout engine and switched it off; the SVG keeps that layout instead
         # of running the (costly) constrained layout a second time, then the engine is back.
+        # One memo for the three: the SVG reuses the ticks the PNG computed.
         engine = fig.get_layout_engine()
         try:
-            png = _png(fig)
-            svg = io.BytesIO()
-            fig.savefig(svg, format="svg", metadata=dict(SVG_METADATA))
+            with _render_memo(fig):
+                png = _png(fig)
+                svg = _svg(fig)
         finally:
             if engine is not None:
                 fig.set_layout_engine(engine)
-    return {"svg": svg.getvalue(), "png": png}
+    return {"svg": svg, "png": png}
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
