@@ -243,3 +243,50 @@ def test_a_recipe_builds_its_figure_when_called_at_the_size_it_declares():
     assert fig.get_suptitle() == "a title"
     assert tuple(fig.get_size_inches()) == recipe.size
     assert FigureRecipe(lambda: Figure()).size is None  # a function that declares none
+
+
+# ------------------------------------------- report figures, remembered render vs matplotlib's
+
+
+@pytest.fixture(scope="module")
+def stability():
+    from quadanalysis.stability import stability_analyses
+
+    return stability_analyses(load_config(None))
+
+
+#: Report figures of each kind: shared time axes with limit lines and a legend below (step),
+#: an envelope (SMC), three panels and a missing run (overlay), large open-loop values
+#: (figure 3), log frequency axes (Bode), three root-locus-like panels (pole-zero).
+REPORT_KINDS = ("step", "smc-envelope", "overlay", "figure3", "bode", "pole-zero")
+
+
+def _report_figure(kind, config, step_runs, stability) -> Figure:
+    from quadanalysis.figures import stability_figures
+
+    if kind == "step":
+        return step_figure(step_runs["pid"], 4)
+    if kind == "smc-envelope":
+        return step_figure(step_runs["smc"], 6)
+    if kind == "overlay":
+        return overlay_figure({"pid": step_runs["pid"], "mpc": None, "smc": step_runs["smc"]},
+                              "step")  # fmt: skip
+    if kind == "figure3":
+        return figure3(open_loop_runs(config))
+    if kind == "bode":
+        return stability_figures.bode_figure(stability.pid)
+    return stability_figures.pole_zero_figure(stability.pid, stability.smc, stability.mpc)
+
+
+@pytest.mark.parametrize("kind", REPORT_KINDS)
+def test_report_figure_renders_with_the_memo_as_on_matplotlibs_path(
+    kind, config, step_runs, stability, monkeypatch
+):
+    """The render memo (quadanalysis.figures.style._render_memo) gives the bytes matplotlib's
+    own path gives, for each kind of report figure (each built afresh for each render)."""
+    from quadanalysis.figures import style
+
+    with monkeypatch.context() as patch:
+        patch.setattr(style, "RENDER_MEMO", False)
+        plain = figure_bytes(_report_figure(kind, config, step_runs, stability))
+    assert figure_bytes(_report_figure(kind, config, step_runs, stability)) == plain

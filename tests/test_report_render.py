@@ -513,3 +513,313 @@ def test_a_corrupt_or_unwritable_cache_is_passed_over(tmp_path, monkeypatch):
     blocked.write_text("")
     cache = report._template_cache.__wrapped__(str(blocked))
     assert report._environment(cache).get_template("t.html.j2").render(x=4) == "value 4"
+
+
+# ------------------------------------------------ work remembered between a figure's passes
+#
+# style._render_memo remembers, while one figure renders, the ticks and text layouts its
+# layout and drawings would compute again. Each figure below is rendered with it and on
+# matplotlib's own path (style.RENDER_MEMO off: the code as it was), built afresh for each, and
+# the bytes compared; the mutation tests show that a memo keyed on too little (ticks kept
+# across a resize, an Agg text layout reused by the SVG, ...) would fail that comparison.
+
+
+def _lines_offset_log():
+    """Offset text, a log axis, a twin axis, a legend below the panels."""
+    from quadanalysis.figures.style import figure_legend
+
+    with style_context():
+        fig = new_figure(7.0, 4.0)
+        top, bottom = fig.subplots(2, 1, sharex=True)
+        t = np.linspace(0.0, 20.0, 500)
+        top.plot(t, 1.0e5 + 3e-3 * np.sin(t), label="offset")
+        top.set_ylabel("a long label h (m)")
+        top.set_title("offset text on y")
+        twin = top.twinx()
+        twin.plot(t, np.cos(t), color="C1", label="twin")
+        bottom.semilogy(t, 1e-3 + np.exp(-t / 3), label="log")
+        bottom.set_xlabel("time t (s)")
+        figure_legend(fig, ncols=3)
+    return fig
+
+
+def _shared_unequal():
+    """One ticker shared by panels of different widths; log-log axes beside them."""
+    with style_context():
+        fig = new_figure(7.0, 4.0)
+        grid = fig.add_gridspec(2, 3)
+        wide = fig.add_subplot(grid[0, :])
+        narrow = fig.add_subplot(grid[1, 0], sharex=wide)
+        other = fig.add_subplot(grid[1, 1:])
+        x = np.linspace(2.0e6, 2.0e6 + 7.0, 100)
+        wide.plot(x, np.sin(x))
+        narrow.plot(x, np.cos(x))
+        other.loglog(np.logspace(-2, 3, 50), np.logspace(1, -4, 50))
+        wide.set_title("shared x, offset")
+    return fig
+
+
+def _categorical_bars():
+    """Categories, rotated labels, error bars on a log axis, a colorbar, mathtext."""
+    with style_context():
+        fig = new_figure(7.0, 4.5)
+        bars, errors, image_ax = fig.subplots(1, 3)
+        bars.bar(["PID", "MPC", "SMC", "LQR"], [1.0, 0.975, 1.0, 1.0])
+        bars.tick_params(axis="x", labelrotation=90)
+        bars.set_title("success rate")
+        for i in range(4):
+            errors.errorbar([i], [10.0**i], yerr=[[0.5 * 10.0**i], [2.0 * 10.0**i]], fmt="o",
+                            capsize=4)  # fmt: skip
+        errors.set_xticks(range(4), ["PID", "MPC", "SMC", "LQR"])
+        errors.set_yscale("log")
+        image = image_ax.imshow(np.arange(30.0).reshape(5, 6), aspect="auto")
+        fig.colorbar(image, ax=image_ax, label="value")
+        image_ax.set_title(r"$\dot{V} \leq -\eta |s|$")
+        fig.suptitle("a suptitle", fontsize=10)
+    return fig
+
+
+def _ticks_change():
+    """Panels whose tick count changes while the constrained layout resizes them."""
+    with style_context():
+        fig = new_figure(7.0, 2.5)
+        for ax in fig.subplots(1, 3):
+            ax.plot([0, 11], [100000, 100011])
+            ax.set_ylabel("label (units)")
+    return fig
+
+
+def _one_formatter_two_axes():
+    """One formatter on two unshared axes with different offsets (its state alternates)."""
+    with style_context():
+        fig = new_figure(7.0, 3.0)
+        first, second = fig.subplots(1, 2)
+        first.plot([2000000.2, 2000000.8], [0, 1])
+        second.plot([3000000.2, 3000000.8], [0, 1])
+        second.xaxis.set_major_formatter(first.xaxis.get_major_formatter())
+    return fig
+
+
+_MEMO_FIGURES = {
+    "plain": _figure,
+    "lines_offset_log": _lines_offset_log,
+    "shared_unequal": _shared_unequal,
+    "categorical_bars": _categorical_bars,
+    "ticks_change": _ticks_change,
+    "one_formatter_two_axes": _one_formatter_two_axes,
+}
+
+
+def _plain_bytes(build, monkeypatch) -> dict[str, bytes]:
+    """``figure_bytes`` on matplotlib's own path (no memo), of a figure built afresh."""
+    from quadanalysis.figures import style
+
+    with monkeypatch.context() as patch:
+        patch.setattr(style, "RENDER_MEMO", False)
+        return figure_bytes(build())
+
+
+@pytest.mark.parametrize("name", list(_MEMO_FIGURES))
+def test_remembered_render_gives_the_bytes_of_matplotlibs_path(name, monkeypatch):
+    from matplotlib.axis import Axis
+    from matplotlib.text import Text
+
+    build = _MEMO_FIGURES[name]
+    plain = _plain_bytes(build, monkeypatch)
+    # count the real tick updates and text layouts (the memo calls these on a miss)
+    calls = {"ticks": 0, "layout": 0}
+    update, layout = Axis._update_ticks, Text._get_layout
+
+    def counted_update(self):
+        calls["ticks"] += 1
+        return update(self)
+
+    def counted_layout(self, renderer):
+        calls["layout"] += 1
+        return layout(self, renderer)
+
+    monkeypatch.setattr(Axis, "_update_ticks", counted_update)
+    monkeypatch.setattr(Text, "_get_layout", counted_layout)
+    with monkeypatch.context() as patch:
+        from quadanalysis.figures import style
+
+        patch.setattr(style, "RENDER_MEMO", False)
+        figure_bytes(build())
+    unremembered = dict(calls)
+    calls.update(ticks=0, layout=0)
+    remembered = figure_bytes(build())
+    assert remembered == plain
+    # the memo did its work: fewer of both (else the comparison above proves nothing)
+    assert calls["ticks"] < unremembered["ticks"] / 2
+    assert calls["layout"] < unremembered["layout"] / 2
+
+
+def test_figure_png_then_svg_with_a_pickle_between_gives_matplotlibs_bytes(monkeypatch):
+    """The report's other path: PNG here, the SVG of the pickled figure on a worker."""
+    import pickle
+
+    plain = _plain_bytes(_lines_offset_log, monkeypatch)
+    fig = _lines_offset_log()
+    png = figure_png(fig)
+    assert png == plain["png"]
+    assert figure_svg(pickle.loads(pickle.dumps(fig))) == plain["svg"]
+    assert figure_svg(fig) == plain["svg"]
+
+
+def _wrong_tick_key(patch):
+    from quadanalysis.figures import style
+
+    inputs = style._FigureTicks.inputs
+    # without the tick space: ticks kept when the layout resizes the axes
+    patch.setattr(style._FigureTicks, "inputs", lambda self, axis: inputs(self, axis)[:3])
+
+
+def _wrong_layout_key(patch):
+    from quadanalysis.figures import style
+
+    # without the renderer and dpi: the SVG takes the Agg layouts of the PNG
+    patch.setattr(style, "_layout_key", lambda text, renderer: (text, text.get_text()))
+
+
+def _wrong_label_box_key(patch):
+    from quadanalysis.figures import style
+
+    original = style._AxisMemo.get_ticklabel_bboxes
+
+    def boxes(self, ticks, renderer):
+        record = self.record
+        if record is not None and list(ticks) == record.ticks:
+            # keyed on the renderer alone: the boxes kept when the layout moves the axes
+            if renderer not in record.bboxes:
+                record.bboxes[renderer] = original(self, ticks, renderer)
+            return record.bboxes[renderer]
+        return original(self, ticks, renderer)
+
+    patch.setattr(style._AxisMemo, "get_ticklabel_bboxes", boxes)
+
+
+def _no_formatter_owner(patch):
+    from quadanalysis.figures import style
+
+    update = style._AxisMemo.update_ticks
+
+    def update_ticks(self):
+        # as if the formatter's state were always this axis's
+        if self.record is not None:
+            self.owners[id(self.axis.major.formatter)] = self.record
+        return update(self)
+
+    patch.setattr(style._AxisMemo, "update_ticks", update_ticks)
+
+
+@pytest.mark.parametrize(
+    ("mutation", "name"),
+    [
+        (_wrong_tick_key, "ticks_change"),
+        (_wrong_layout_key, "plain"),
+        (_wrong_label_box_key, "lines_offset_log"),
+        (_no_formatter_owner, "one_formatter_two_axes"),
+    ],
+    ids=["tick-key", "layout-key", "label-box-key", "formatter-owner"],
+)
+def test_a_memo_keyed_on_too_little_would_change_the_bytes(mutation, name, monkeypatch):
+    build = _MEMO_FIGURES[name]
+    plain = _plain_bytes(build, monkeypatch)
+    assert figure_bytes(build()) == plain
+    with monkeypatch.context() as patch:
+        mutation(patch)
+        assert figure_bytes(build()) != plain
+
+
+def _patched_axes(fig) -> list[str]:
+    """The memo's methods set on ``fig``'s axes."""
+    names = ("_update_ticks", "_get_ticklabel_bboxes")
+    axes = [axis for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)]
+    return [name for axis in axes for name in names if name in vars(axis)]
+
+
+def test_the_memo_leaves_matplotlib_as_it_was_even_after_an_error(monkeypatch):
+    from matplotlib.figure import Figure
+    from matplotlib.text import Text
+
+    from quadanalysis.figures import style
+
+    layout = Text.__dict__["_get_layout"]
+    fig = _categorical_bars()
+    seen = []
+    draw = Figure.draw
+
+    def failing_draw(self, renderer):
+        seen.append((_patched_axes(self), Text.__dict__["_get_layout"] is not layout))
+        draw(self, renderer)
+        raise RuntimeError("a draw that fails")
+
+    figure_bytes(fig)
+    assert _patched_axes(fig) == [] and Text.__dict__["_get_layout"] is layout
+    assert style._layout_results == {} and style._layout_users == 0
+    monkeypatch.setattr(Figure, "draw", failing_draw)
+    with pytest.raises(RuntimeError, match="a draw that fails"):
+        figure_bytes(_categorical_bars())
+    assert seen and seen[0][0] and seen[0][1]  # the memo was there during the draw
+    assert Text.__dict__["_get_layout"] is layout and style._layout_users == 0
+    assert style._layout_results == {}
+
+
+def test_the_render_falls_back_to_matplotlibs_path_when_its_private_api_differs(monkeypatch):
+    """Another signature of Axis._update_ticks / Text._get_layout (a future matplotlib): the
+    memo stays out of the way, and the bytes are those of matplotlib's path."""
+    from matplotlib.axis import Axis
+    from matplotlib.figure import Figure
+    from matplotlib.text import Text
+
+    from quadanalysis.figures import style
+
+    plain = _plain_bytes(_lines_offset_log, monkeypatch)
+    update, layout = Axis._update_ticks, Text._get_layout
+
+    def changed_update(self, extra=None):
+        return update(self)
+
+    def changed_layout(self, renderer, dpi=None):
+        return layout(self, renderer)
+
+    monkeypatch.setattr(Axis, "_update_ticks", changed_update)
+    monkeypatch.setattr(Text, "_get_layout", changed_layout)
+    assert not style._tick_memo_available() and not style._text_layout_available()
+    during = []
+    draw = Figure.draw
+
+    def recording_draw(self, renderer):
+        during.append((_patched_axes(self), Text.__dict__["_get_layout"] is changed_layout))
+        return draw(self, renderer)
+
+    monkeypatch.setattr(Figure, "draw", recording_draw)
+    assert figure_bytes(_lines_offset_log()) == plain
+    assert during == [([], True), ([], True)]  # PNG and SVG, both on matplotlib's path
+
+
+def test_the_memo_stays_out_when_the_private_api_is_missing(monkeypatch):
+    from matplotlib.axis import Axis
+    from matplotlib.text import Text
+
+    from quadanalysis.figures import style
+
+    fig = _figure()
+    monkeypatch.delattr(Axis, "_get_ticklabel_bboxes")
+    monkeypatch.delattr(Text, "_get_layout")
+    assert not style._tick_memo_available() and not style._text_layout_available()
+    with style._render_memo(fig):
+        assert _patched_axes(fig) == []
+        assert "_get_layout" not in Text.__dict__ and style._layout_users == 0
+
+
+def test_the_memo_stays_out_of_a_figure_with_draw_callbacks(monkeypatch):
+    """Code run by a draw event could change the figure between its passes."""
+    from quadanalysis.figures import style
+
+    fig = _figure()
+    fig.canvas.mpl_connect("draw_event", lambda event: None)
+    with style._render_memo(fig):
+        assert _patched_axes(fig) == []
+    plain = _plain_bytes(_figure, monkeypatch)
+    assert figure_bytes(fig) == plain
