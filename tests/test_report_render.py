@@ -823,3 +823,34 @@ def test_the_memo_stays_out_of_a_figure_with_draw_callbacks(monkeypatch):
         assert _patched_axes(fig) == []
     plain = _plain_bytes(_figure, monkeypatch)
     assert figure_bytes(fig) == plain
+
+
+def test_unpickled_transforms_know_their_parents_by_their_ids():
+    """Unpickling keeps the pickling process's ids as the keys of a transform's parents; a
+    transform made later with such an id would replace the parent under it, which would then
+    miss every change (a stale clip box: seen, rarely, in SVGs of unpickled report figures).
+    style re-keys them."""
+    import gc
+    import pickle
+
+    from matplotlib.transforms import TransformNode
+
+    from quadanalysis.figures import style
+
+    assert not style._parents_keep_stale_ids()
+    fig = _lines_offset_log()
+    figure_png(fig)
+    copy = pickle.loads(pickle.dumps(fig))
+    seen, stack, nodes = set(), [copy], []
+    while stack:  # every transform reachable from the copy
+        item = stack.pop()
+        if id(item) in seen or isinstance(item, type | np.ndarray | str | bytes):
+            continue
+        seen.add(id(item))
+        if isinstance(item, TransformNode):
+            nodes.append(item)
+        stack.extend(gc.get_referents(item))
+    links = [(key, ref()) for node in nodes for key, ref in node._parents.items()]
+    assert len(links) > 100
+    assert all(key == id(parent) for key, parent in links if parent is not None)
+    assert figure_svg(copy) == figure_svg(fig)

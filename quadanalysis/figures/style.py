@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import io
 import os
+import pickle
 import tempfile
 import threading
+import weakref
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
@@ -41,6 +43,7 @@ from matplotlib.axis import XAxis, YAxis
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
+from matplotlib.transforms import Affine2D, TransformNode
 
 __all__ = [
     "FIGURE_WIDTH",
@@ -516,6 +519,70 @@ def _render_memo(fig: Figure) -> Iterator[None]:
         stack.enter_context(_tick_memo(fig))
         stack.enter_context(_text_layout_memo())
         yield
+
+
+# --------------------------------------------------------------------------------------------
+# Unpickled figures: transforms keyed by the ids of this process
+# --------------------------------------------------------------------------------------------
+#
+# A transform tells its parents (the transforms and boxes computed from it) that it changed
+# through ``_parents``, a dict keyed by each parent's id(). Unpickling (matplotlib 3.8-3.11,
+# ``TransformNode.__setstate__``) keeps the keys of the pickling process: after it, no key is
+# its parent's id. A transform made later (a draw makes many) whose id happens to equal such a
+# key replaces, when it registers with that child, the parent stored there, which is then never
+# told of a change and keeps a stale value. That is the likely cause of what
+# bench/bench_render.py saw once on main's code, in about 2900 renders of the report's figures
+# unpickled in the process that pickled them: one line of robustness-monte-carlo.svg clipped
+# to another box, the other files as always. (The report's workers unpickle figures another
+# process pickled: exposed as well, not measured there.) Keying the
+# parents by their ids when a transform is unpickled, as ``set_children`` keys them, makes an
+# unpickled figure behave as the original; nothing changes for a figure that was not pickled.
+
+
+def _unpickled_parents_rekeyed(node: TransformNode) -> None:
+    """Key ``node``'s parents by their ids (dead ones dropped), as ``set_children`` does."""
+    parents: dict[int, Any] = {}
+    for ref in list(node._parents.values()):
+        parent = ref()
+        if parent is not None:
+            key = id(parent)
+            # the callback drops the entry when the parent dies (if it is still there)
+            parents[key] = weakref.ref(parent, lambda _, pop=parents.pop, k=key: pop(k, None))
+    node._parents = parents
+
+
+def _parents_keep_stale_ids() -> bool:
+    """Whether this matplotlib's unpickled transforms keep the pickling process's ids."""
+    try:
+        child = Affine2D()
+        parent = child + Affine2D()
+        copy_parent, copy_child = pickle.loads(pickle.dumps((parent, child)))
+        keys = list(copy_child._parents)
+    except Exception:  # not the structure this fix knows: leave matplotlib as it is
+        return False
+    return keys != [id(copy_parent)]
+
+
+def _fix_unpickled_transform_parents() -> bool:
+    """Make ``TransformNode.__setstate__`` key the parents by their ids, if it does not."""
+    setstate = TransformNode.__dict__.get("__setstate__")
+    if setstate is None or getattr(setstate, "rekeys_parents", False):
+        return False
+    if not _parents_keep_stale_ids():
+        return False
+
+    def __setstate__(self: TransformNode, data_dict: dict) -> None:
+        setstate(self, data_dict)
+        _unpickled_parents_rekeyed(self)
+
+    __setstate__.rekeys_parents = True  # type: ignore[attr-defined]
+    TransformNode.__setstate__ = __setstate__
+    return True
+
+
+#: Whether this module fixed the unpickling of transforms in this process (on import: the
+#: report's workers import it before they unpickle the figures they render).
+UNPICKLED_TRANSFORMS_FIXED = _fix_unpickled_transform_parents()
 
 
 def _lay_out(fig: Figure) -> None:
