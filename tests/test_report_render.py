@@ -844,7 +844,12 @@ def test_unpickled_transforms_know_their_parents_by_their_ids():
     seen, stack, nodes = set(), [copy], []
     while stack:  # every transform reachable from the copy
         item = stack.pop()
-        if id(item) in seen or isinstance(item, type | np.ndarray | str | bytes):
+        if id(item) in seen:
+            continue
+        try:
+            if isinstance(item, type | np.ndarray | str | bytes):
+                continue
+        except ReferenceError:  # a weak proxy whose object is gone: nothing behind it
             continue
         seen.add(id(item))
         if isinstance(item, TransformNode):
