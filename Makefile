@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DOCS_STAMP := $(VENV)/.docs-stamp
 
-.PHONY: test report bench lint format venv clean xval docs distributed
+.PHONY: test report bench lint format venv clean xval docs distributed bytecode
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,16 +18,23 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# The package's bytecode, written ahead: where PYTHONDONTWRITEBYTECODE is set (as on the machines
+# we build on) every process would otherwise compile the package from source as it imports it,
+# about 0.4 s of CPU each (the report's main process and its workers' server, every command a
+# test starts). Up to date in well under a second; a stale file is simply recompiled in memory.
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q quadanalysis
+
 # The suite runs on every core (pytest-xdist); the tests of one expensive fixture stay on one
 # worker (tests/conftest.py). TEST_WORKERS=0 runs it in this process alone. BLAS on one thread
 # per process, as the commands run it (quadanalysis.cli): the tests' matrices are tiny and the
 # workers already fill the cores.
 TEST_WORKERS ?= auto
-test: $(STAMP)
+test: bytecode
 	OPENBLAS_NUM_THREADS=$${OPENBLAS_NUM_THREADS:-1} \
 		$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
-report: $(STAMP)
+report: bytecode
 	$(BIN)/quadanalysis report --out reports
 
 # The independent cross-check against RotorPy: installs the optional extra `xval` (rotorpy and
@@ -43,7 +50,7 @@ distributed: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,distributed]'
 	$(BIN)/python -m pytest -q tests/test_executors.py
 
-bench: $(STAMP)
+bench: bytecode
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "bench extra (cvxpy, clarabel) not installable: comparisons against cvxpy are skipped"
 	$(BIN)/python bench/run.py
 

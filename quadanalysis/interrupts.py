@@ -209,15 +209,19 @@ def critical_section() -> Iterator[None]:
     global _critical_depth
     masked = hasattr(signal, "pthread_sigmask")
     old = signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED_SIGNALS) if masked else None
-    _critical_depth += 1
+    # The Python handler runs in the main thread only: another thread's section (a pool
+    # starting in the background, quadanalysis.starting_pool) holds the mask alone, and the
+    # main thread's clean-up waits for it instead.
+    in_main = threading.current_thread() is threading.main_thread()
+    _critical_depth += int(in_main)
     try:
         yield
     finally:
-        _critical_depth -= 1
+        _critical_depth -= int(in_main)
         if masked:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
         handler = _active
-        if not _critical_depth and handler is not None and handler.deferred is not None:
+        if in_main and not _critical_depth and handler is not None and handler.deferred is not None:
             signum, handler.deferred = handler.deferred, None
             raise Interrupted(signum)
 
@@ -249,11 +253,13 @@ def worker_initializer(prepare: Callable[[], None] | None = None) -> None:
 
 
 #: The modules the report's workers run (:func:`quadanalysis.report.collect`): what the server
-#: they are forked from imports.
+#: they are forked from imports. python-control is imported where it is used (the stability
+#: evidence and its figures, on the workers), so that the main process never loads it.
 REPORT_WORKER_MODULES: tuple[str, ...] = (
     "quadanalysis.report",
     "quadanalysis.sensitivity",
     "numba",
+    "control",
 )
 
 

@@ -8,11 +8,15 @@ hover is computed analytically here; the tests compare it with ``control.lineari
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from quadanalysis.model import HOVER_STATE_NAMES, INPUT_NAMES, STATE_NAMES
 from quadanalysis.params import QuadParams
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "hover_system",
@@ -57,6 +61,8 @@ def hover_system(params: QuadParams, output: str = "both") -> control.StateSpace
     b = np.array([[0.0], [-1.0 / params.m]])
     c = np.array([rows[name] for name in names])
     d = np.zeros((len(names), 1))
+    import control
+
     return control.ss(
         a, b, c, d, states=list(HOVER_STATE_NAMES), inputs=["dU1"], outputs=names, name="hover"
     )
@@ -93,6 +99,8 @@ def full_system(params: QuadParams, omega_r: float = 0.0) -> control.StateSpace:
     b[3, 2] = p.b2
     b[5, 3] = p.b3
     b[7, 0] = -1.0 / p.m
+    import control
+
     return control.ss(
         a,
         b,
@@ -113,6 +121,8 @@ def hover_transfer_function(params: QuadParams, output: str = "z") -> control.Tr
     # Built from the closed form, not ss2tf: ss2tf leaves a round-off s-term in the numerator
     # (a spurious zero near 7e15 rad/s).
     sign = -1.0 if output == "z" else 1.0
+    import control
+
     return control.tf(
         [sign / params.m], [1.0, 0.0, 0.0], inputs=["dU1"], outputs=[output], name="hover"
     )

@@ -56,6 +56,7 @@ from quadanalysis.report_pdf import (
 )
 from quadanalysis.settings import Settings
 from quadanalysis.simulate import dumps_strict
+from quadanalysis.starting_pool import StartingPool
 from quadanalysis.study import ROBUSTNESS_HIDDEN_KEYS, RUN_SCENARIOS, Study, error_text, run_study
 from quadanalysis.verdicts import PART_RULES, VERDICT_RULES, VERDICTS
 
@@ -525,9 +526,18 @@ WORKER_MODULES: tuple[str, ...] = REPORT_WORKER_MODULES
 
 
 def _start_pool() -> concurrent.futures.Executor | None:
-    """Two worker processes: the robustness campaign runs on one while this process simulates,
-    and the figures are rendered on both. None (everything in this process) if none can be
-    started.
+    """Two worker processes, started behind this process (:class:`StartingPool`): the
+    robustness campaign runs on one while this process simulates, and the figures are
+    rendered on both. Its tasks run in this process if no worker can be started.
+
+    The workers' start waits for the forkserver's imports (below); the tasks submitted
+    meanwhile are queued, and this process runs the scenarios instead of waiting.
+    """
+    return StartingPool(_start_workers)
+
+
+def _start_workers() -> concurrent.futures.Executor | None:
+    """The report's two worker processes, started now; None if none can be started.
 
     Forked from the ``forkserver`` server (:mod:`quadanalysis.interrupts`; ``quadanalysis
     report`` starts it before importing this module, so that it imports

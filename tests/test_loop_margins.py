@@ -476,3 +476,28 @@ def test_to_dict_lists_every_crossover():
     assert data["gain_margins_db"] == pytest.approx([db(BOTH_LOW), db(BOTH_HIGH)], rel=1e-9)
     assert len(data["phase_margins_deg"]) == len(data["gain_crossovers_rad_s"]) == 1
     assert data["gain_margin_lower_db"] == pytest.approx(db(BOTH_LOW), rel=1e-9)
+
+
+def test_a_pickled_copy_rebuilds_the_same_loop_when_first_read(case):
+    """The loop crosses processes as its coefficients (no python-control class in the bytes)
+    and is the same transfer function when read again; every other field is unchanged."""
+    import pickle
+
+    _spec, margins = case
+    data = pickle.dumps(margins)
+    assert b"control.xferfcn" not in data and b"control.statesp" not in data
+    copy = pickle.loads(data)
+    assert "loop" not in copy.__dict__  # not built until read
+    for f in dataclasses.fields(LoopMargins):
+        if f.name != "loop":
+            assert repr(getattr(copy, f.name)) == repr(getattr(margins, f.name)), f.name
+    loop = copy.loop
+    assert isinstance(loop, control.TransferFunction) and copy.loop is loop
+    np.testing.assert_array_equal(loop.num[0][0], margins.loop.num[0][0])
+    np.testing.assert_array_equal(loop.den[0][0], margins.loop.den[0][0])
+    points = np.array([0.3j, 1.0 + 2.0j, -0.5 + 7.0j])
+    np.testing.assert_array_equal(loop(points), margins.loop(points))
+    again = pickle.loads(pickle.dumps(copy))  # built again from the rebuilt loop: the same
+    np.testing.assert_array_equal(again.loop.den[0][0], margins.loop.den[0][0])
+    with pytest.raises(AttributeError, match="no_such_field"):
+        _ = copy.no_such_field

@@ -824,3 +824,40 @@ def test_explanations_computed_in_the_run(results):
     dt = results["stability"]["mpc"]["dt"]
     text = " ".join(c["explanation"] for c in results["claims"])
     assert f"Δt = {dt:g} s" in text
+
+
+_MAIN_PROCESS_PART = r"""
+import pickle, sys
+from quadanalysis import cli, report
+from quadanalysis.figures.study_figures import plan_figures
+
+with open(sys.argv[1], "rb") as stream:
+    study = pickle.load(stream)
+planned = plan_figures(study)
+pickle.dumps([p.draw for p in planned])  # what goes to the workers
+entries = {p.key: {"status": "ok", "files": {}} for p in planned}
+report.results_data(study, entries)
+print(" ".join(sorted(m for m in sys.modules if m.split(".")[0] == "control"
+                      or m.startswith("scipy.signal"))))
+"""
+
+
+def test_the_main_process_never_imports_python_control(light_report, tmp_path):
+    """What the report's main process does with a study computed on the workers (its
+    stability evidence unpickled, the figures planned and sent, results.json assembled)
+    needs no python-control: its import (with scipy.signal, about 1 s) stays on the
+    workers."""
+    import pickle
+    import subprocess
+    import sys
+
+    path = tmp_path / "study.pickle"
+    path.write_bytes(pickle.dumps(light_report.study))
+    done = subprocess.run(
+        [sys.executable, "-c", _MAIN_PROCESS_PART, str(path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == []

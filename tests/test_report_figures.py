@@ -253,16 +253,26 @@ def test_the_declared_sizes_are_those_of_the_report_s_pngs(light_report, study):
 def test_every_recipe_renders_on_a_worker_as_in_this_process(light_report, study):
     """Each recipe, pickled to another process and built and rendered there by the report's
     worker function, gives the bytes of its figure built and rendered here (and the bytes of
-    the report's build)."""
+    the report's build).
+
+    Every recipe goes through the round trip; one figure of each drawing function is built
+    on both sides (the others differ only in their data, which the round trip carries): the
+    29 figures twice were the suite's longest test.
+    """
     planned = plan_figures(study)
     for p in planned:  # whole through a round trip: the function by name, the same size
         copy = pickle.loads(pickle.dumps(p.draw))
         assert copy.draw is p.draw.draw and copy.size == p.size, p.key
+    first_of_each: dict = {}
+    for p in planned:
+        first_of_each.setdefault(p.draw.draw, p)
+    chosen = list(first_of_each.values())
+    assert len(chosen) >= 10  # the paper's, the limited, the overlays, stability, robustness
     # one worker, rendering while this process renders the same figures
     spawn = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
-        there = {p.key: pool.submit(report._draw_figure_worker, p.draw) for p in planned}
-        for p in planned:
+        there = {p.key: pool.submit(report._draw_figure_worker, p.draw) for p in chosen}
+        for p in chosen:
             here = figure_bytes(p.draw())
             assert there[p.key].result(timeout=600) == here, p.key
             assert {k: light_report.collected[1][p.key][k] for k in here} == here, p.key

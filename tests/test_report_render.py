@@ -231,9 +231,11 @@ def test_report_starts_its_workers_from_the_forkserver(monkeypatch):
         "start_process_pool",
         lambda n, method, preload, prepare: seen.append((n, method, preload, prepare)),
     )
-    report._start_pool()
+    pool = report._start_pool()  # started behind this process
+    pool.shutdown(wait=True)
     assert seen == [(2, "forkserver", REPORT_WORKER_MODULES, tune_for_build)]
     assert "quadanalysis.report" in REPORT_WORKER_MODULES
+    assert "control" in REPORT_WORKER_MODULES  # the main process does not import it
 
 
 def _collector_state() -> tuple[tuple[int, int, int], int]:

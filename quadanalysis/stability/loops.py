@@ -35,13 +35,15 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 import scipy.optimize
 
 from quadanalysis.formatting import reason_key
+
+if TYPE_CHECKING:
+    import control
 
 #: Frequency grid of the disk-margin and sensitivity searches, rad/s: 1e-3 to 1e3, 1000 points
 #: per decade (6001 points), refined locally by a bounded scalar optimizer. (The crossovers and
@@ -71,6 +73,8 @@ def _num_den(loop: control.LTI) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("loop must be SISO")
     if not loop.isctime():
         raise ValueError("loop must be continuous-time")
+    import control
+
     tf = control.tf(loop)
     num, den = _trim(tf.num[0][0]), _trim(tf.den[0][0])
     # cancel common factors s exactly (e.g. a PID with Ki = 0 gives s/s³)
@@ -292,6 +296,32 @@ class LoopMargins:
     gain_margins_db: list[float] = field(default_factory=list)
     phase_margin_index: int | None = None
 
+    # The loop crosses processes as its coefficients and is built again where it is first
+    # read: the report's main process, which reads only the margins, then never imports
+    # python-control (about 1 s of its start). control.tf(num, den) gives the same loop.
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        loop = state.pop("loop", None)
+        if loop is not None:
+            state["_loop_coefficients"] = (
+                np.array(loop.num[0][0], dtype=float),
+                np.array(loop.den[0][0], dtype=float),
+            )
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    def __getattr__(self, name: str) -> Any:
+        coefficients = self.__dict__.get("_loop_coefficients") if name == "loop" else None
+        if coefficients is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        import control
+
+        loop = control.tf(*coefficients)
+        object.__setattr__(self, "loop", loop)
+        return loop
+
     def to_dict(self) -> dict[str, Any]:
         """Plain, strict-JSON data (infinite values None with a :func:`reason_key` sibling)."""
         low, high = self.stable_gain_range if self.stable_gain_range else (None, None)
@@ -417,6 +447,8 @@ def loop_margins(loop: control.LTI, omega: np.ndarray | None = None) -> LoopMarg
     LoopMargins
     """
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, dtype=float)
+    import control
+
     num, den = _num_den(loop)
     tf = control.tf(num, den)
     closed = control.feedback(tf, 1)
@@ -628,6 +660,8 @@ def root_locus_data(
     if margins.stable_gain_range is not None:
         extra += [k for k in margins.stable_gain_range if 0.0 < k < math.inf]
     gains = np.unique(np.concatenate([gains, extra]))
+    import control
+
     data = control.root_locus_map(margins.loop, gains=gains)
     loci = np.asarray(data.loci, dtype=complex)
     gains_out = np.asarray(data.gains, dtype=float)

@@ -7,7 +7,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import control
 import numpy as np
 
 from quadanalysis.controllers.mpc import (
@@ -381,6 +380,8 @@ def mpc_stability(
     design = controller.design
     gain = np.asarray(design.K_mpc if K is None else K, dtype=float) * gain_scale
     loop = discrete_closed_loop_stability(design.A, design.B, gain, Q)
+    import control
+
     system = control.ss(loop.closed_loop_matrix, design.B * design.K_y, design.C, 0.0, design.dt)
     zeros = np.asarray(system.zeros(), dtype=complex)
     paper = paper_condition_number()

@@ -6,9 +6,8 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
 from quadanalysis.formatting import format_complex_pairs
@@ -25,6 +24,9 @@ from quadanalysis.stability.loops import (
     loop_margins,
     root_locus_data,
 )
+
+if TYPE_CHECKING:
+    import control
 
 
 # --------------------------------------------------------------------------- PID
@@ -43,6 +45,8 @@ def pid_loop(params: QuadParams, Kp: float, Ki: float, Kd: float) -> control.Tra
         C(s) = (Kd s² + Kp s + Ki)/s times G(s) = 1/(m s²) (:func:`altitude_plant`), so
         L(s) = (Kd s² + Kp s + Ki)/(m s³).
     """
+    import control
+
     controller = control.tf([Kd, Kp, Ki], [1.0, 0.0])
     return control.tf(controller * altitude_plant(params))
 
@@ -110,6 +114,8 @@ def _fmt_poles(poles: np.ndarray) -> str:
 
 
 def _bode(num: np.ndarray, den: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import control
+
     response = control.frequency_response(control.tf(num, den), omega)
     values = np.asarray(response.complex, dtype=complex).ravel()
     phase = np.degrees(np.unwrap(np.angle(values)))
@@ -148,6 +154,8 @@ def pid_stability(
     num, den = _num_den(loop)
     bode_omega = np.logspace(-3.0, 3.0, 1201)
     magnitude_db, phase_deg = _bode(num, den, bode_omega)
+    import control
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         nyquist = control.nyquist_response(margins.loop)

@@ -25,9 +25,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
 from quadanalysis.linear import altitude_plant
@@ -40,6 +39,9 @@ from quadanalysis.stability.loops import (
     LoopMargins,
     loop_margins,
 )
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "MISMATCH_CASES",
@@ -121,6 +123,8 @@ def law_loop(
     L(s) = ((λ + c) s + λ c)/s², closed loop (s + c)(s + λ).
     """
     lam = Kb + (Ka / boundary_layer if switching != "sgn" else 0.0)
+    import control
+
     controller = control.tf([params.m * (lam + c), params.m * lam * c], [1.0])
     return control.tf(controller * altitude_plant(params))
 
