@@ -311,7 +311,16 @@ def stop_forkserver() -> None:
         from multiprocessing import forkserver
 
         server = forkserver._forkserver
-        if getattr(server, "_forkserver_pid", None) is not None:
+        pid = getattr(server, "_forkserver_pid", None)
+        if pid is not None:
+            # Ended, not asked to exit: its exit would finalise everything it imported for
+            # the workers (about 0.4 s after a report) for nothing. Its workers are gone by
+            # now, and reaped by it (a worker's join returns once the server has sent on the
+            # status it reaped), so their CPU time still reaches this process's children.
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
             server._stop()
     except (ImportError, AttributeError, OSError, ChildProcessError):
         pass

@@ -63,3 +63,13 @@ def test_csv_equals_the_cells_written_one_by_one(lengths, seed):
         writer.writerow([format(float(c[i]), ".10g") if i < c.size and np.isfinite(c[i]) else ""
                          for _, c in columns])  # fmt: skip
     assert csv_bytes(series).decode("utf-8") == expected.getvalue()
+
+
+@settings(max_examples=300, deadline=None)
+@given(values=st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=6))
+def test_a_finite_row_is_the_cells_formatted_one_by_one(values):
+    """The one-operation row (``%.10g``) of any finite floats (subnormals, -0.0, the
+    extremes) is each cell's ``format(v, ".10g")`` joined."""
+    series = [(f"c{i}", {"t": np.array([v])}) for i, v in enumerate(values)]
+    row = csv_bytes(series).decode("utf-8").splitlines()[1]
+    assert row == ",".join(format(v, ".10g") for v in values)

@@ -166,15 +166,30 @@ def csv_bytes(series: Sequence[tuple[str, Mapping[str, Any]]]) -> bytes:
     for name, data in series:
         prefix = f"{name}: " if name else ""
         columns.extend(_columns(prefix, data))
-    rows = max((c.size for _, c in columns), default=0)
-    # a column at a time (its cells from Python floats, ``tolist``), the rows joined last:
-    # cell by cell through numpy scalars was ~0.4 s of the report's main process
-    cells = [[_text(v) for v in np.asarray(c, dtype=float).tolist()] for _, c in columns]
-    for column in cells:
-        column.extend([""] * (rows - len(column)))
     lines = [",".join(_quote(name) for name, _ in columns)]
-    lines.extend(map(",".join, zip(*cells, strict=True)))
+    lines.extend(_rows([np.asarray(c, dtype=float).ravel() for _, c in columns]))
     return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+def _rows(columns: list[np.ndarray]) -> list[str]:
+    """The CSV rows of ``columns`` (a shorter column ends in empty cells).
+
+    A row whose every cell is a finite number is formatted by one ``%`` operation
+    (``"%.10g"`` is ``format(v, ".10g")``: the same conversion), the others cell by cell
+    (:func:`_text`): a cell at a time was ~0.4 s of the report's main process.
+    """
+    count = max((c.size for c in columns), default=0)
+    if not columns or count == 0:
+        return []
+    table = np.full((count, len(columns)), np.nan)
+    for index, column in enumerate(columns):
+        table[: column.size, index] = column
+    complete = np.isfinite(table).all(axis=1).tolist()
+    row_format = ",".join(["%.10g"] * len(columns))
+    return [
+        row_format % tuple(row) if whole else ",".join(map(_text, row))
+        for row, whole in zip(table.tolist(), complete, strict=True)
+    ]
 
 
 def _quote(name: str) -> str:
