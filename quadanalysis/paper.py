@@ -593,10 +593,23 @@ def load_claims(path: str | FilePath | None = None) -> list[Claim]:
         reason; also for invalid TOML or unknown top-level keys.
     """
     file = FilePath(path) if path is not None else paper_results_dir() / "claims.toml"
-    source = file.name
+    with open(file, "rb") as handle:
+        content = handle.read()
+    # a study judges the claims several times (its own, the limited runs', each sensitivity
+    # variant's): the file is parsed and checked once per content
+    known = _LOADED_CLAIMS.get((str(file), content))
+    if known is None:
+        known = _LOADED_CLAIMS[(str(file), content)] = tuple(_parse_claims(content, file.name))
+    return list(known)
+
+
+#: Claims files parsed so far: (path, content) → the claims (frozen dataclasses, shared).
+_LOADED_CLAIMS: dict[tuple[str, bytes], tuple[Claim, ...]] = {}
+
+
+def _parse_claims(content: bytes, source: str) -> list[Claim]:
     try:
-        with open(file, "rb") as handle:
-            data = tomllib.load(handle)
+        data = tomllib.loads(content.decode("utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise ValueError(_one_line(f"{source}: invalid TOML: {err}")) from None
     unknown = [key for key in data if key != "claim"]

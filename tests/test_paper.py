@@ -96,6 +96,22 @@ REQUIRED_IDS = {
 }
 
 
+def test_a_claims_file_is_read_anew_each_time_and_parsed_once_per_content(tmp_path) -> None:
+    path = write_claims(tmp_path, claim_toml("c-1"))
+    first = load_claims(path)
+    again = load_claims(path)
+    assert again == first and again is not first  # a list of its own each time
+    again.clear()
+    assert [c.id for c in load_claims(path)] == ["c-1"]  # the caller's list, not the cache
+    path.write_text(claim_toml("c-2"), encoding="utf-8")  # same path, new content
+    assert [c.id for c in load_claims(path)] == ["c-2"]
+    path.write_text(claim_toml("c-1", criteria='["x.y >"]'), encoding="utf-8")
+    with pytest.raises(ValueError, match="c-1"):  # an invalid file is refused every time
+        load_claims(path)
+    with pytest.raises(ValueError, match="c-1"):
+        load_claims(path)
+
+
 def test_shipped_claims_load_and_parse() -> None:
     claims = load_claims()
     assert claims == load_claims(paper_results_dir() / "claims.toml")
