@@ -103,6 +103,21 @@ def test_lag_step_is_the_exact_solution() -> None:
     np.testing.assert_allclose(exact, fine, rtol=0, atol=1e-11)
 
 
+def test_a_lag_far_below_the_step_is_the_unlagged_limit_without_warnings() -> None:
+    """τ so small that h/τ overflows: the motor follows its command at once (e = 0, the lag
+    integrals 0), quietly, as for τ = 0."""
+    import warnings
+
+    params = CONFIG.vehicle
+    x0, u, h = (0.1, -0.2, 5.0), (9.0, 0.0, 0.0, 0.0), 0.004
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tiny = UncertainHoverPlant(params, mass=0.8, motor_lag=5e-324).step(0.1, x0, u, h)
+        small = UncertainHoverPlant(params, mass=0.8, motor_lag=1e-300).step(0.1, x0, u, h)
+    np.testing.assert_array_equal(tiny, small)
+    assert tiny[2] == u[0]  # the thrust state is the command
+
+
 def test_gust_shape() -> None:
     assert gust_force(5.5, 2.0, 5.0, 1.0) == pytest.approx(2.0)
     assert gust_force(4.9, 2.0, 5.0, 1.0) == 0.0 and gust_force(6.1, 2.0, 5.0, 1.0) == 0.0

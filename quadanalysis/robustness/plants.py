@@ -137,8 +137,10 @@ class UncertainHoverPlant(Plant):
         tau = np.asarray(self.motor_lag, dtype=float)
         positive = tau > 0.0
         safe = np.where(positive, tau, 1.0)
-        decay = np.where(positive, np.exp(-h / safe), 0.0)
-        one_minus = np.where(positive, -np.expm1(-h / safe), 1.0)
+        # a lag so far below the step that h/τ overflows gives e = 0, 1 − e = 1: the limit
+        with np.errstate(over="ignore"):
+            decay = np.where(positive, np.exp(-h / safe), 0.0)
+            one_minus = np.where(positive, -np.expm1(-h / safe), 1.0)
         c1 = np.where(positive, safe * one_minus, 0.0)
         c2 = np.where(positive, safe * (h - safe * one_minus), 0.0)
         if tau.ndim == 0:
