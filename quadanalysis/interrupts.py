@@ -254,12 +254,14 @@ def worker_initializer(prepare: Callable[[], None] | None = None) -> None:
 
 #: The modules the report's workers run (:func:`quadanalysis.report.collect`): what the server
 #: they are forked from imports. python-control is imported where it is used (the stability
-#: evidence and its figures, on the workers), so that the main process never loads it.
+#: evidence and its figures, on the workers), so that the main process never loads it; the
+#: hover kernels are loaded there too (:mod:`quadanalysis.compiled.preload`).
 REPORT_WORKER_MODULES: tuple[str, ...] = (
     "quadanalysis.report",
     "quadanalysis.sensitivity",
     "numba",
     "control",
+    "quadanalysis.compiled.preload",
 )
 
 
