@@ -17,6 +17,7 @@ import concurrent.futures
 import copy
 import functools
 import math
+import multiprocessing
 import os
 import pickle
 import re
@@ -217,8 +218,33 @@ def _call(progress: Progress, step: str) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+#: How much a report worker lowers its own priority when it renders its first figure.
+#: By then it has taken every task of the study (they are queued first), and what is left on
+#: the critical path is the main process's layout of the PDF and, on the other worker, the
+#: robustness campaign the HTML waits for: both go first, the figures take what CPU is left.
+#: Measured side by side (bench/README.md): 13.5 → 12.4 s, the median of 6 interleaved rounds
+#: (every round faster), the CPU and the files unchanged; 4, 8 and 19 alike.
+FIGURE_WORKER_NICENESS = 8
+
+_yielded = False
+
+
+def _yield_to_the_main_process() -> None:
+    """Lower this worker's priority once (:data:`FIGURE_WORKER_NICENESS`); nothing in the
+    main process, where a pool without workers runs its tasks."""
+    global _yielded
+    if _yielded or multiprocessing.parent_process() is None or not hasattr(os, "nice"):
+        return
+    _yielded = True
+    try:
+        os.nice(FIGURE_WORKER_NICENESS)
+    except OSError:  # not allowed here: the figures render at the same priority
+        pass
+
+
 def _render_figure_worker(fig: Any) -> dict[str, bytes]:
     """SVG and PNG bytes of a (pickled) figure, in a worker process."""
+    _yield_to_the_main_process()
     return figure_bytes(fig)
 
 
@@ -230,6 +256,7 @@ class _FigureFailed(Exception):
 def _draw_figure_worker(recipe: Callable[[], Any]) -> dict[str, bytes]:
     """Build a figure from its (pickled) recipe and render it to SVG and PNG bytes, in a
     worker process: the main process neither builds nor pickles the figure."""
+    _yield_to_the_main_process()
     try:
         return figure_bytes(recipe())
     except Exception as error:
@@ -240,6 +267,7 @@ def _draw_figure_worker(recipe: Callable[[], Any]) -> dict[str, bytes]:
 
 def _render_svg_worker(fig: Any) -> bytes:
     """SVG bytes of a (pickled) figure whose PNG has been rendered, in a worker process."""
+    _yield_to_the_main_process()
     return figure_svg(fig)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import io
+import multiprocessing
 import os
 import re
 import zlib
@@ -861,3 +862,31 @@ def test_unpickled_transforms_know_their_parents_by_their_ids():
     assert len(links) > 100
     assert all(key == id(parent) for key, parent in links if parent is not None)
     assert figure_svg(copy) == figure_svg(fig)
+
+
+def _niceness_after_a_figure() -> tuple[int, int]:
+    """(niceness before, after) rendering one figure's SVG as the report's workers do."""
+    from matplotlib.figure import Figure
+
+    from quadanalysis import report
+
+    before = os.nice(0)
+    fig = Figure(figsize=(2, 1))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    report._render_svg_worker(fig)
+    report._render_svg_worker(fig)  # once per process, not per figure
+    return before, os.nice(0)
+
+
+def test_a_worker_yields_to_the_main_process_once_it_renders_figures():
+    """A report worker lowers its priority by FIGURE_WORKER_NICENESS when its first figure
+    comes (the study's tasks, queued before, ran at full priority); the main process, which
+    runs the tasks itself when no worker starts, never does."""
+    from quadanalysis.report import FIGURE_WORKER_NICENESS
+
+    spawn = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        before, after = pool.submit(_niceness_after_a_figure).result(timeout=120)
+    assert after == min(before + FIGURE_WORKER_NICENESS, 19)
+    here_before, here_after = _niceness_after_a_figure()
+    assert here_after == here_before
