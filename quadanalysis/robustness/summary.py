@@ -174,10 +174,11 @@ def campaign_part(
 ) -> dict[str, Any]:
     """One independent part of :func:`robustness_summary` (for the report's worker processes).
 
-    ``"monte_carlo"``: the Monte-Carlo draws, the sweeps and the theory lines;
-    ``"coupled"``: the PID stability-bound sweeps and the 6-DOF study.
-    :func:`merge_campaign_parts` joins the two into exactly what :func:`robustness_summary`
-    returns (a test checks it).
+    ``"monte_carlo"``: the Monte-Carlo draws; ``"coupled"``: the sweeps and the theory lines,
+    the PID stability-bound sweeps and the 6-DOF study. The two take about the same time
+    (1.2 s and 1.6 s with the defaults; with the sweeps beside the draws the first took 2.5 s
+    and held back the report's HTML). :func:`merge_campaign_parts` joins them into exactly
+    what :func:`robustness_summary` returns (a test checks it, byte for byte).
     """
     runner = as_runner(config)
     settings = robustness_settings(runner.settings)
@@ -185,14 +186,18 @@ def campaign_part(
     if part == "monte_carlo":
         alone = replace(settings, stability_check=False)
         execution = _Execution.in_process()
-        data = _campaign(runner, alone, samples, None, True, False, CONTROLLER_NAMES, execution)
+        data = _campaign(runner, alone, samples, None, False, False, CONTROLLER_NAMES, execution)
         data["settings"] = settings.to_dict()
         return data
     if part == "coupled":
         out: dict[str, Any] = {"timings": {}}
         whole = with_robustness(runner.settings, settings)
         if settings.stability_check:
-            _require_pid_bounds(runner)
+            _require_pid_bounds(runner)  # before the work, not after it
+        data = campaign_task(whole, "sweeps", CONTROLLER_NAMES)
+        out["timings"].update(data.pop("timings"))
+        out["sweeps"], out["theory"] = data["sweeps"], data["theory"]
+        if settings.stability_check:
             data = campaign_task(whole, "stability_bounds", CONTROLLER_NAMES)
             out["timings"].update(data.pop("timings"))
             out["bounds"] = data["bounds"]
@@ -205,16 +210,16 @@ def campaign_part(
 
 def merge_campaign_parts(parts: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The campaign of :func:`robustness_summary` from its :func:`campaign_part` results."""
-    out = dict(parts["monte_carlo"])
-    extra = parts["coupled"]
-    timings = {**out.get("timings", {}), **extra.get("timings", {})}
+    draws, extra = parts["monte_carlo"], parts["coupled"]
+    timings = {**draws.get("timings", {}), **extra.get("timings", {})}
+    # the keys in the order robustness_summary gives them: results.json's bytes
+    out = {key: value for key, value in draws.items() if key not in ("verdict", "timings")}
+    table = extra["sweeps"]
     if "bounds" in extra:
-        table = out["sweeps"]
         table["mass"]["pid"]["stability"] = extra["bounds"]["mass"]
         table["motor_lag"]["pid"]["stability"] = extra["bounds"]["motor_lag"]
+    out["sweeps"], out["theory"] = table, extra["theory"]
     out["coupled"] = extra["coupled"]
-    out.pop("verdict", None)
-    out.pop("timings", None)
     out["verdict"] = robustness_verdict(out)
     out["timings"] = timings
     return _jsonable(out)
