@@ -685,19 +685,23 @@ def _command_report(args: argparse.Namespace) -> int:
     _check_budget("report", config)
     from quadanalysis.interrupts import REPORT_WORKER_MODULES, start_forkserver, stop_forkserver
 
-    # the report's workers are forked from this server: it imports what they run while this
-    # process imports the report
-    start_forkserver(REPORT_WORKER_MODULES)
-    from quadanalysis.report import ReportError, build_report
-
     formats = ("html", "pdf") if args.format == "both" else (args.format,)
     try:
-        outcome = build_report(config, args.out, formats=formats, progress=_progress(args.quiet))
-    except ReportError as error:
-        # PDFBackendError: the HTML, results.json and figures are written; the message says
-        # what to install.
-        print(f"quadanalysis: error: {_one_line(error)}", file=sys.stderr)
-        return 1
+        # the report's workers are forked from this server: it imports what they run while
+        # this process imports the report. Inside the try: an interrupt during that import
+        # must stop the server too, not leave it importing (and loading kernels) alone.
+        start_forkserver(REPORT_WORKER_MODULES)
+        from quadanalysis.report import ReportError, build_report
+
+        try:
+            outcome = build_report(
+                config, args.out, formats=formats, progress=_progress(args.quiet)
+            )
+        except ReportError as error:
+            # PDFBackendError: the HTML, results.json and figures are written; the message
+            # says what to install.
+            print(f"quadanalysis: error: {_one_line(error)}", file=sys.stderr)
+            return 1
     finally:
         stop_forkserver()
     failed = list(outcome["failed_sections"]) + list(outcome["failed_figures"])

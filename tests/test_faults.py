@@ -458,6 +458,53 @@ def test_sigterm_during_a_real_report(tmp_path, stand_in, old_report):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["light.toml", "out", "stand_in.py"]
 
 
+def _server_started(pgid: int) -> bool:
+    """The forkserver server is running: a child of the command that runs its main."""
+    for pid in _group(pgid):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as stream:
+                if b"multiprocessing.forkserver" in stream.read():
+                    return True
+        except OSError:
+            continue
+    return False
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_report_module_imports_stops_the_server_too(tmp_path, signum):
+    """The workers' server starts before this process imports the report, and imports for a
+    few seconds: a signal in between ends the command and the server at once, never leaving
+    the server importing (and loading kernels) on its own after the command has exited."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "quadanalysis", "report", "--out", str(tmp_path / "out"),
+         "--quiet"],
+        stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path, start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not _server_started(process.pid):
+            time.sleep(0.01)
+        time.sleep(0.3)  # this process is importing the report now (about a second)
+        assert process.poll() is None, process.stderr.read()
+        process.send_signal(signum)
+        start = time.monotonic()
+        status = process.wait(timeout=30)
+        err = process.stderr.read()  # its end: every process holding the pipe has exited
+        took = time.monotonic() - start
+    except BaseException:
+        _kill_group(process)
+        raise
+    finally:
+        process.kill()
+    assert status == 128 + signum
+    assert err.splitlines() == [f"quadanalysis: interrupted by {signal.Signals(signum).name}"]
+    # not after the server's imports: left to itself, the server went on importing for about
+    # 2 s after the command had exited, holding its stderr open
+    assert took < 1.0
+    assert _survivors(process.pid, wait=0.3) == []  # the server ended with the command
+    assert not (tmp_path / "out").exists()
+
+
 def _workers_computing(pgid: int) -> bool:
     """Two processes of the group besides the leader have used CPU (imports done, working):
     spawned workers, or workers forked from the forkserver server (a child of the leader,
