@@ -425,6 +425,15 @@ def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_i
     assert _survivors(process.pid) == [] and _snapshot(out) == old
 
 
+def _real_report(cwd: Path, out: Path, *args: str) -> subprocess.Popen:
+    """``quadanalysis report --out out --quiet`` itself (no stand-in), in a session of its
+    own (its group: the command, its server and workers), its stderr piped."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "quadanalysis", "report", "--out", str(out), "--quiet", *args],
+        stderr=subprocess.PIPE, text=True, env=_env(), cwd=cwd, start_new_session=True,
+    )  # fmt: skip
+
+
 def test_sigterm_during_a_real_report(tmp_path, stand_in, old_report):
     """The real computation: SIGTERM while the robustness campaign runs on the workers."""
     out = tmp_path / "out"
@@ -433,11 +442,7 @@ def test_sigterm_during_a_real_report(tmp_path, stand_in, old_report):
     # a campaign long enough that the signal lands while the workers compute (forked workers
     # start at once, and a tiny campaign could end before the test sees them busy)
     config.write_text("[robustness]\nreport_samples = 400\n")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "quadanalysis", "report", "--out", str(out), "--quiet",
-         "--config", str(config)],
-        stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path, start_new_session=True,
-    )  # fmt: skip
+    process = _real_report(tmp_path, out, "--config", str(config))
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not _workers_computing(process.pid):
@@ -479,11 +484,7 @@ def test_a_signal_while_the_report_module_imports_stops_the_server_too(tmp_path,
     """The workers' server starts before this process imports the report, and imports for a
     few seconds: a signal in between ends the command and the server at once, never leaving
     the server importing (and loading kernels) on its own after the command has exited."""
-    process = subprocess.Popen(
-        [sys.executable, "-m", "quadanalysis", "report", "--out", str(tmp_path / "out"),
-         "--quiet"],
-        stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path, start_new_session=True,
-    )  # fmt: skip
+    process = _real_report(tmp_path, tmp_path / "out")
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not _server_started(process.pid):

@@ -194,18 +194,20 @@ def campaign_part(
         whole = with_robustness(runner.settings, settings)
         if settings.stability_check:
             _require_pid_bounds(runner)  # before the work, not after it
-        data = campaign_task(whole, "sweeps", CONTROLLER_NAMES)
-        out["timings"].update(data.pop("timings"))
-        out["sweeps"], out["theory"] = data["sweeps"], data["theory"]
-        if settings.stability_check:
-            data = campaign_task(whole, "stability_bounds", CONTROLLER_NAMES)
+        tasks = [t for t in CAMPAIGN_TASKS if t != "stability_bounds" or settings.stability_check]
+        for task in tasks:  # "sweeps" gives sweeps and theory, the others a key of their name
+            data = campaign_task(whole, task, CONTROLLER_NAMES)
             out["timings"].update(data.pop("timings"))
-            out["bounds"] = data["bounds"]
-        data = campaign_task(whole, "coupled", CONTROLLER_NAMES)
-        out["timings"].update(data.pop("timings"))
-        out["coupled"] = data["coupled"]
+            out.update(data)
         return _jsonable(out)
     raise ValueError(f"part={part!r} is unknown (allowed: {', '.join(CAMPAIGN_PARTS)})")
+
+
+def _with_pid_bounds(table: dict[str, Any], bounds: dict[str, Any]) -> None:
+    """Put the PID stability-bound sweeps into the sweep table, beside the mass and motor-lag
+    sweeps they bound."""
+    table["mass"]["pid"]["stability"] = bounds["mass"]
+    table["motor_lag"]["pid"]["stability"] = bounds["motor_lag"]
 
 
 def merge_campaign_parts(parts: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -216,8 +218,7 @@ def merge_campaign_parts(parts: dict[str, dict[str, Any]]) -> dict[str, Any]:
     out = {key: value for key, value in draws.items() if key not in ("verdict", "timings")}
     table = extra["sweeps"]
     if "bounds" in extra:
-        table["mass"]["pid"]["stability"] = extra["bounds"]["mass"]
-        table["motor_lag"]["pid"]["stability"] = extra["bounds"]["motor_lag"]
+        _with_pid_bounds(table, extra["bounds"])
     out["sweeps"], out["theory"] = table, extra["theory"]
     out["coupled"] = extra["coupled"]
     out["verdict"] = robustness_verdict(out)
@@ -352,9 +353,7 @@ def _campaign(
     if sweeps and "sweeps" in parts:
         table = parts["sweeps"]["sweeps"]
         if "stability_bounds" in parts:
-            bounds = parts["stability_bounds"]["bounds"]
-            table["mass"]["pid"]["stability"] = bounds["mass"]
-            table["motor_lag"]["pid"]["stability"] = bounds["motor_lag"]
+            _with_pid_bounds(table, parts["stability_bounds"]["bounds"])
         result["sweeps"] = table
         result["theory"] = parts["sweeps"]["theory"]
     if coupled and "coupled" in parts:
