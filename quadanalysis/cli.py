@@ -799,7 +799,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     the output, one line each.
     """
     _one_blas_thread()
-    from quadanalysis.interrupts import Interrupted, handle_signals
+    from quadanalysis.interrupts import Interrupted, handle_signals, raise_if_interrupted
 
     caught: list[warnings.WarningMessage] = []
     quiet = True
@@ -807,6 +807,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with handle_signals(), warnings.catch_warnings(record=True) as caught:
             status, quiet = _run(argv)
+            raise_if_interrupted()  # one dropped on the way (in a finalizer) ends it here
     except Interrupted as interrupt:
         _error_line(f"interrupted by {interrupt.name}")
         _leave_to_the_system()

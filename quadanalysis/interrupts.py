@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import os
 import signal
 import sys
@@ -40,6 +41,7 @@ __all__ = [
     "REPORT_WORKER_MODULES",
     "critical_section",
     "handle_signals",
+    "raise_if_interrupted",
     "start_forkserver",
     "stop_forkserver",
     "start_process_pool",
@@ -77,15 +79,37 @@ class _Handler:
     def __init__(self) -> None:
         self.received: list[int] = []
         self.deferred: int | None = None
+        #: The signal whose Interrupted Python dropped (:func:`_dropped`): raised again by
+        #: the next call, which ``again`` (the watcher thread) brings about.
+        self.lost: int | None = None
+        self.again: Callable[[int], None] | None = None
 
     def __call__(self, signum: int, frame: Any) -> None:
-        self.received.append(signum)
-        if len(self.received) > 1:
-            return  # the clean-up of the first one is running; let it finish
+        lost, self.lost = self.lost, None
+        if lost is not None:
+            signum = lost  # dropped where it was raised: raised again, here
+        else:
+            # Whether this is the first is decided before noting it: Python runs a handler
+            # again inside a running one when a signal arrives meanwhile (the watcher's
+            # forwarded copy of this very signal, a moment later). Counting after the append
+            # let both calls see two signals and return, and the interrupt was lost.
+            first = not self.received
+            self.received.append(signum)
+            if not first:
+                return  # the clean-up of the first one is running; let it finish
         if _critical_depth:
             self.deferred = signum  # raised when the critical section ends
             return
+        if _inside_the_hook(frame):
+            self.drop(signum)  # raised there, it would be dropped for good
+            return
         raise Interrupted(signum)
+
+    def drop(self, signum: int) -> None:
+        """Have ``signum``'s Interrupted raised again, by the next call."""
+        self.lost = signum
+        if self.again is not None:
+            self.again(signum)
 
 
 #: The handler installed by handle_signals (None outside it), and how many critical sections
@@ -107,6 +131,14 @@ def handle_signals() -> Iterator[None]:
     ``future.result()``). A watcher thread, woken through ``signal.set_wakeup_fd``, sends the
     first such signal on to the main thread itself (``pthread_kill``), which interrupts the
     wait.
+
+    The handler may run inside Python code that C calls back, and Python drops an exception
+    raised there, printing "Exception ignored": numba's compiler hands every module LLVM has
+    compiled to such a callback (llvmlite's object cache), so a signal while the kernels
+    compile was lost about one time in eight. The same holds in a finalizer (``__del__``).
+    Such a dropped :class:`Interrupted` reaches ``sys.unraisablehook``, replaced here: it
+    asks the watcher to signal the main thread again, whose handler raises it again, until it
+    is raised where it propagates.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -121,17 +153,46 @@ def handle_signals() -> Iterator[None]:
         except (OSError, ValueError):  # pragma: no cover - not settable here
             pass
     watcher = _Watcher()
+    if watcher.thread is not None:
+        handler.again = watcher.signal_again
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = functools.partial(_dropped, handler, previous_hook)
     try:
         yield
     finally:
+        sys.unraisablehook = previous_hook
         watcher.close()
         for signum, old in previous.items():
             signal.signal(signum, old)
         _active = None
 
 
+def _dropped(handler: _Handler, previous: Callable[[Any], None], unraisable: Any) -> None:
+    """``sys.unraisablehook`` inside :func:`handle_signals`: an :class:`Interrupted` that
+    Python dropped is raised again (the watcher signals the main thread, whose handler raises
+    it; not from here, where it would be dropped for good: the handler, run inside this hook,
+    asks for it again instead); anything else goes to the previous hook."""
+    error = unraisable.exc_value
+    if isinstance(error, Interrupted) and handler.again is not None:
+        handler.drop(error.signum)
+        return
+    previous(unraisable)
+
+
+def _inside_the_hook(frame: Any) -> bool:
+    while frame is not None:
+        if frame.f_code is _dropped.__code__:
+            return True
+        frame = frame.f_back
+    return False
+
+
 class _Watcher:
-    """Forwards the first handled signal to the main thread (:func:`handle_signals`)."""
+    """Forwards the first handled signal to the main thread (:func:`handle_signals`), and
+    any signal again when asked to (:meth:`signal_again`)."""
+
+    #: Added to a signal number in the pipe: "send this one again", never a signal itself.
+    AGAIN = 128
 
     def __init__(self) -> None:
         self.previous_fd: int | None = None
@@ -151,6 +212,7 @@ class _Watcher:
             self.thread.start()
 
     def _run(self, main: int) -> None:
+        forwarded = False
         while True:
             try:
                 data = os.read(self.read_fd, 64)
@@ -158,15 +220,24 @@ class _Watcher:
                 return
             if not data:
                 return  # closed
-            for signum in data:
-                if signum in HANDLED_SIGNALS:
-                    # Once: the main thread's own delivery writes here too, and the handler
-                    # ignores every signal after the first.
+            for byte in data:
+                again = byte >= self.AGAIN
+                signum = byte - self.AGAIN if again else byte
+                # A delivered signal once: the main thread's own delivery writes here too,
+                # and the handler ignores every signal after the first.
+                if signum in HANDLED_SIGNALS and (again or not forwarded):
+                    forwarded = True
                     try:
                         signal.pthread_kill(main, signum)
                     except (OSError, ProcessLookupError):
                         pass
-                    return
+
+    def signal_again(self, signum: int) -> None:
+        """Have the watcher send ``signum`` to the main thread (from any thread)."""
+        try:
+            os.write(self.write_fd, bytes([self.AGAIN + int(signum)]))
+        except OSError:  # pragma: no cover - the pipe full of unread signals
+            pass
 
     def close(self) -> None:
         if self.previous_fd is not None:
@@ -224,6 +295,24 @@ def critical_section() -> Iterator[None]:
         if in_main and not _critical_depth and handler is not None and handler.deferred is not None:
             signum, handler.deferred = handler.deferred, None
             raise Interrupted(signum)
+
+
+def raise_if_interrupted() -> None:
+    """Raise :class:`Interrupted` if a handled signal arrived and the work still goes on.
+
+    The handler's exception is raised wherever the main thread is, and Python drops one
+    raised inside a finalizer (``__del__``, a weakref callback; it prints "Exception ignored"
+    and goes on), after which the handler ignores every later signal as the clean-up's. Called
+    where the work reaches a point of no return (a report replacing the previous one,
+    :mod:`quadanalysis.publish`; the command's end, :func:`quadanalysis.cli.main`), so that such
+    a lost interrupt still ends the command there. Not inside a critical section of the main
+    thread, whose end raises a deferred signal itself.
+    """
+    handler = _active
+    if handler is None or not handler.received or _critical_depth:
+        return
+    if threading.current_thread() is threading.main_thread():
+        raise Interrupted(handler.received[0])
 
 
 _PR_SET_PDEATHSIG = 1
@@ -383,8 +472,13 @@ def stop_workers(pool: Any, timeout: float = 2.0) -> None:
     """End the worker processes of a ``ProcessPoolExecutor`` now (SIGTERM, then SIGKILL).
 
     ``shutdown(cancel_futures=True)`` alone waits for the running tasks (a robustness
-    campaign takes seconds); on an interrupt the workers are ended instead.
+    campaign takes seconds); on an interrupt the workers are ended instead. A pool whose
+    workers are still starting (:class:`~quadanalysis.starting_pool.StartingPool`) has its start
+    abandoned first (``abandon_start``), not waited for.
     """
+    abandon = getattr(pool, "abandon_start", None)
+    if abandon is not None:
+        abandon()
     processes = list(getattr(pool, "_processes", {}).values())
     for process in processes:
         try:

@@ -73,7 +73,7 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
-from quadanalysis.interrupts import critical_section
+from quadanalysis.interrupts import critical_section, raise_if_interrupted
 
 __all__ = [
     "MANIFEST",
@@ -410,6 +410,7 @@ class Staging:
             os.chmod(directory, _umask_mode(0o777))
         os.chmod(self.path, stat.S_IMODE(out.stat().st_mode) if existing else _umask_mode(0o777))
         test_pause("before-swap")
+        raise_if_interrupted()  # one lost in a finalizer must not replace the old report
         self._leftover = self._swap(out, existing)
         test_pause("after-swap")
         if self._leftover is not None:

@@ -40,7 +40,12 @@ from quadanalysis.figures.study_figures import (
     plan_figures,
 )
 from quadanalysis.figures.style import figure_bytes, figure_png, figure_svg, png_size
-from quadanalysis.interrupts import REPORT_WORKER_MODULES, start_process_pool, stop_workers
+from quadanalysis.interrupts import (
+    REPORT_WORKER_MODULES,
+    start_process_pool,
+    stop_forkserver,
+    stop_workers,
+)
 from quadanalysis.paper import prose_number
 from quadanalysis.provenance import PACKAGES, ProvenanceError
 from quadanalysis.publish import OutputDirectory
@@ -559,12 +564,21 @@ def _start_pool() -> concurrent.futures.Executor | None:
     rendered on both. Its tasks run in this process if no worker can be started.
 
     The workers' start waits for the forkserver's imports (below); the tasks submitted
-    meanwhile are queued, and this process runs the scenarios instead of waiting.
+    meanwhile are queued, and this process runs the scenarios instead of waiting. An
+    interrupt meanwhile does not wait for those imports (some 25 s on a first run, which
+    compiles the kernels): the server is ended, the start then fails at once, and no other
+    start method is tried.
     """
-    return StartingPool(_start_workers)
+    abandoned = threading.Event()
+
+    def abandon() -> None:
+        abandoned.set()
+        stop_forkserver()
+
+    return StartingPool(functools.partial(_start_workers, abandoned), abandon)
 
 
-def _start_workers() -> concurrent.futures.Executor | None:
+def _start_workers(abandoned: threading.Event | None = None) -> concurrent.futures.Executor | None:
     """The report's two worker processes, started now; None if none can be started.
 
     Forked from the ``forkserver`` server (:mod:`quadanalysis.interrupts`; ``quadanalysis
@@ -575,6 +589,8 @@ def _start_workers() -> concurrent.futures.Executor | None:
     (:func:`~quadanalysis.collector.tune_for_build`).
     """
     for method in ("forkserver", "spawn"):
+        if abandoned is not None and abandoned.is_set():
+            return None
         try:
             return start_process_pool(_WORKERS, method, WORKER_MODULES, tune_for_build)
         except (OSError, RuntimeError, ValueError, ImportError):

@@ -10,6 +10,12 @@ Should no worker process start (the start function returns None or raises), the 
 its tasks in the calling process instead, as a report without workers does: one queued
 meanwhile when its result is asked for, one submitted later at once. The results are the same
 either way; only where they are computed differs.
+
+A start still under way when the caller gives up (an interrupt: :meth:`StartingPool.abandon_start`,
+which :func:`~quadanalysis.interrupts.stop_workers` calls) is cut short by the pool's
+``abandon`` function: the report's ends the forkserver server, which on a first run with an
+empty kernel cache compiles for some 25 s before its first worker could be forked. The tasks
+queued then are cancelled, never run here.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from quadanalysis.interrupts import critical_section
+from quadanalysis.interrupts import critical_section, stop_workers
 
 __all__ = ["StartingPool"]
 
@@ -76,6 +82,9 @@ class StartingPool(concurrent.futures.Executor):
     start : callable
         Returns the executor to hand the tasks to (a ``ProcessPoolExecutor`` with its workers
         started), or None if none can be started.
+    abandon : callable, optional
+        Called (from the thread that gives up, possibly more than once) to make a ``start``
+        still running return soon, with or without a pool: :meth:`abandon_start`.
 
     Notes
     -----
@@ -84,8 +93,14 @@ class StartingPool(concurrent.futures.Executor):
     waits for the start to finish and then ends the workers, so none is left unknown.
     """
 
-    def __init__(self, start: Callable[[], concurrent.futures.Executor | None]) -> None:
+    def __init__(
+        self,
+        start: Callable[[], concurrent.futures.Executor | None],
+        abandon: Callable[[], None] | None = None,
+    ) -> None:
         self._lock = threading.Lock()
+        self._abandon = abandon
+        self._abandoned = False
         self._started = threading.Event()
         self._queued: list[_Task] = []
         self._pool: concurrent.futures.Executor | None = None
@@ -104,10 +119,17 @@ class StartingPool(concurrent.futures.Executor):
         except BaseException:  # no workers: the tasks run in the calling process
             pool = None
         with self._lock:
+            abandoned = self._abandoned
+        if abandoned and pool is not None:
+            stop_workers(pool)  # started after all: nobody wants them any more
+            pool = None
+        with self._lock:
             self._pool = pool
             queued, self._queued = self._queued, []
             for task in queued:
-                if pool is not None:
+                if abandoned:
+                    task[0].cancel()
+                elif pool is not None:
                     self._hand_over(pool, *task)
                 else:
                     self._here[id(task[0])] = task
@@ -140,6 +162,24 @@ class StartingPool(concurrent.futures.Executor):
             task = self._here.pop(id(target), None)
         if task is not None:
             _run(*task)
+
+    def abandon_start(self, poll: float = 0.1) -> None:
+        """Give up a start still under way and wait for its thread to end.
+
+        Calls ``abandon`` until the start has returned (a start may pass the point where
+        ``abandon`` acts just after it acted, e.g. start the server it has just ended; so it is
+        called again every ``poll`` seconds). A pool it still returns is ended at once; the
+        tasks queued meanwhile are cancelled. Nothing happens once the start has finished.
+        """
+        with self._lock:
+            if self._started.is_set():
+                return
+            self._abandoned = True
+        while not self._started.is_set():
+            if self._abandon is not None:
+                self._abandon()
+            self._started.wait(poll)
+        self._thread.join()
 
     @property
     def started(self) -> bool:

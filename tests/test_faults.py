@@ -346,7 +346,7 @@ def test_signal_during_publishing(tmp_path, stand_in, old_report, signum, point,
         raise
     finally:
         process.kill()
-    assert status == 128 + signum
+    assert status == 128 + signum, err
     assert err.splitlines() == [f"quadanalysis: interrupted by {signal.Signals(signum).name}"]
     files = _snapshot(out)
     assert files.pop("notes.txt") == b"mine"
@@ -378,7 +378,7 @@ def test_signal_ends_busy_workers_at_once(tmp_path, stand_in, old_report, signum
         raise
     finally:
         process.kill()
-    assert status == 128 + signum
+    assert status == 128 + signum, err
     assert err.splitlines() == [f"quadanalysis: interrupted by {signal.Signals(signum).name}"]
     assert took < 10  # the workers' 120 s tasks were not waited for
     assert _survivors(process.pid) == []
@@ -425,13 +425,40 @@ def test_a_signal_delivered_to_another_thread_still_interrupts(tmp_path, stand_i
     assert _survivors(process.pid) == [] and _snapshot(out) == old
 
 
-def _real_report(cwd: Path, out: Path, *args: str) -> subprocess.Popen:
+def _real_report(cwd: Path, out: Path, *args: str, **env: str) -> subprocess.Popen:
     """``quadanalysis report --out out --quiet`` itself (no stand-in), in a session of its
-    own (its group: the command, its server and workers), its stderr piped."""
+    own (its group: the command, its server and workers), its stderr piped; ``env`` added to
+    its environment."""
     return subprocess.Popen(
         [sys.executable, "-m", "quadanalysis", "report", "--out", str(out), "--quiet", *args],
-        stderr=subprocess.PIPE, text=True, env=_env(), cwd=cwd, start_new_session=True,
+        stderr=subprocess.PIPE, text=True, env=_env(**env), cwd=cwd, start_new_session=True,
     )  # fmt: skip
+
+
+def _signal_after_the_server_starts(
+    process: subprocess.Popen, delay: float, signum: int, before=None
+) -> tuple[int, str, float]:
+    """Send ``signum`` ``delay`` s after the command's workers' server started (``before()``
+    is asserted first): its exit status, its stderr to the end (every process holding the
+    pipe has exited then) and the seconds from the signal to that end."""
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not _server_started(process.pid):
+            time.sleep(0.01)
+        time.sleep(delay)
+        assert process.poll() is None, process.stderr.read()
+        assert before is None or before()
+        process.send_signal(signum)
+        start = time.monotonic()
+        status = process.wait(timeout=60)
+        err = process.stderr.read()
+        took = time.monotonic() - start
+    except BaseException:
+        _kill_group(process)
+        raise
+    finally:
+        process.kill()
+    return status, err, took
 
 
 def test_sigterm_during_a_real_report(tmp_path, stand_in, old_report):
@@ -475,38 +502,58 @@ def _server_started(pgid: int) -> bool:
     return False
 
 
-# SIGINT only: in a fresh clone's CI run (both cores busy with the suite) a SIGTERM sent at
-# this moment was lost (the report then completed, status 0), the open fault of a signal
-# while the main process compiles or loads numba's kernels (bench/README.md); locally both
-# signals pass.
-@pytest.mark.parametrize("signum", [signal.SIGINT])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_report_module_imports_stops_the_server_too(tmp_path, signum):
     """The workers' server starts before this process imports the report, and imports for a
     few seconds: a signal in between ends the command and the server at once, never leaving
     the server importing (and loading kernels) on its own after the command has exited."""
     process = _real_report(tmp_path, tmp_path / "out")
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not _server_started(process.pid):
-            time.sleep(0.01)
-        time.sleep(0.3)  # this process is importing the report now (about a second)
-        assert process.poll() is None, process.stderr.read()
-        process.send_signal(signum)
-        start = time.monotonic()
-        status = process.wait(timeout=30)
-        err = process.stderr.read()  # its end: every process holding the pipe has exited
-        took = time.monotonic() - start
-    except BaseException:
-        _kill_group(process)
-        raise
-    finally:
-        process.kill()
-    assert status == 128 + signum
+    # 0.3 s: the command is importing the report then (about a second)
+    status, err, took = _signal_after_the_server_starts(process, 0.3, signum)
+    assert status == 128 + signum, err
     assert err.splitlines() == [f"quadanalysis: interrupted by {signal.Signals(signum).name}"]
     # not after the server's imports: left to itself, the server went on importing for about
     # 2 s after the command had exited, holding its stderr open
     assert took < 1.0
     assert _survivors(process.pid, wait=0.3) == []  # the server ended with the command
+    assert not (tmp_path / "out").exists()
+
+
+def _workers_forked(pgid: int) -> int:
+    """How many processes of the group the forkserver server has forked (its children)."""
+    servers = set()
+    members = _group(pgid)
+    for pid in members:
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as stream:
+                if b"multiprocessing.forkserver" in stream.read():
+                    servers.add(pid)
+        except OSError:
+            continue
+    forked = 0
+    for pid in members:
+        try:
+            with open(f"/proc/{pid}/stat") as stream:
+                forked += int(stream.read().rsplit(")", 1)[1].split()[1]) in servers
+        except (OSError, IndexError, ValueError):
+            continue
+    return forked
+
+
+def test_a_signal_while_the_workers_wait_for_their_server_does_not_wait_with_them(tmp_path):
+    """With an empty kernel cache the server compiles the kernels before it forks a worker
+    (some 25 s): a signal meanwhile ends the command at once; it used to wait for the first
+    worker, to end it."""
+    process = _real_report(tmp_path, tmp_path / "out", NUMBA_CACHE_DIR=str(tmp_path / "kernels"))
+    # 4 s: the command has imported the report and runs the scenarios; the server is still
+    # compiling, no worker forked yet
+    status, err, took = _signal_after_the_server_starts(
+        process, 4.0, signal.SIGTERM, lambda: _workers_forked(process.pid) == 0
+    )
+    assert status == 143, err
+    assert err.splitlines() == ["quadanalysis: interrupted by SIGTERM"]
+    assert took < 3.0  # not the server's compilation (about 20 s more)
+    assert _survivors(process.pid, wait=0.3) == []
     assert not (tmp_path / "out").exists()
 
 

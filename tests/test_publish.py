@@ -340,3 +340,19 @@ def test_immutable_flag_is_read(tmp_path):
             OutputDirectory(directory)
     finally:
         subprocess.run([chattr, "-i", str(directory)])
+
+
+def test_an_interrupt_lost_before_the_swap_leaves_the_old_report(tmp_path, monkeypatch):
+    """A signal whose exception was dropped (raised in a finalizer) still stops the swap."""
+    from quadanalysis.interrupts import Interrupted, _Handler
+
+    out = tmp_path / "out"
+    _publish(out, BOTH)
+    before = _tree(out)
+    handler = _Handler()
+    handler.received.append(15)  # noted, its exception lost on the way
+    monkeypatch.setattr("quadanalysis.interrupts._active", handler)
+    with pytest.raises(Interrupted):
+        _publish(out, HTML)
+    assert _tree(out) == before
+    assert _leftovers(tmp_path, "out") == []

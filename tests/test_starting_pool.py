@@ -5,7 +5,6 @@ clean-up wait for the start, so that no worker is left unknown."""
 from __future__ import annotations
 
 import concurrent.futures
-import multiprocessing
 import os
 import signal
 import threading
@@ -13,7 +12,13 @@ import time
 
 import pytest
 
-from quadanalysis.interrupts import Interrupted, critical_section, handle_signals, stop_workers
+from quadanalysis.interrupts import (
+    Interrupted,
+    critical_section,
+    handle_signals,
+    start_process_pool,
+    stop_workers,
+)
 from quadanalysis.starting_pool import StartingPool
 
 
@@ -27,7 +32,8 @@ def _fail() -> None:
 
 
 class _Gate:
-    """A start function that builds a one-worker spawn pool once the test opens the gate."""
+    """A start function that builds a one-worker spawn pool, its worker started (as the
+    report's start does), once the test opens the gate."""
 
     def __init__(self) -> None:
         self.open = threading.Event()
@@ -36,9 +42,7 @@ class _Gate:
 
     def __call__(self) -> concurrent.futures.ProcessPoolExecutor:
         assert self.open.wait(60)
-        pool = concurrent.futures.ProcessPoolExecutor(
-            1, mp_context=multiprocessing.get_context("spawn")
-        )
+        pool = start_process_pool(1, "spawn")
         self.pools.append(pool)
         self.workers.append(pool._processes)  # filled as it starts them, kept after shutdown
         return pool
@@ -112,7 +116,7 @@ def test_cancelled_while_queued_is_never_run():
     pool.shutdown(wait=True)
 
 
-def test_stop_workers_waits_for_the_start_then_ends_every_worker():
+def test_stop_workers_waits_for_a_start_it_cannot_abandon_then_ends_every_worker():
     gate = _Gate()
     pool = StartingPool(gate)
     pool.submit(time.sleep, 60)  # a task that would keep the worker busy
@@ -152,3 +156,63 @@ def test_a_section_in_another_thread_does_not_hold_the_main_thread_s_signals():
         thread.join(30)
     assert raised.value.signum == signal.SIGTERM
     assert outcome == [None]  # nothing raised in the thread
+
+
+class _Stuck:
+    """A start that waits until it is abandoned (a forkserver still importing), then returns
+    what ``then`` gives; counts the calls of its ``abandon``."""
+
+    def __init__(self, then=lambda: None, abandon_needed: int = 1) -> None:
+        self.abandoned = threading.Event()
+        self.then, self.abandon_needed, self.abandon_calls = then, abandon_needed, 0
+
+    def __call__(self):
+        assert self.abandoned.wait(60)
+        return self.then()
+
+    def abandon(self) -> None:
+        self.abandon_calls += 1
+        if self.abandon_calls >= self.abandon_needed:  # a start may miss the first call
+            self.abandoned.set()
+
+
+@pytest.mark.parametrize("needed", [1, 3])
+def test_stop_workers_abandons_a_start_under_way_and_cancels_its_tasks(needed):
+    start = _Stuck(abandon_needed=needed)
+    pool = StartingPool(start, start.abandon)
+    queued = [pool.submit(_where, tag) for tag in range(3)]
+    begun = time.monotonic()
+    stop_workers(pool)  # would wait the start's 60 s
+    assert time.monotonic() - begun < 10
+    assert start.abandon_calls == needed  # called again until the start returned
+    assert pool.started and pool.pool is None
+    assert all(future.cancelled() for future in queued)  # never run here
+    with pytest.raises(concurrent.futures.CancelledError):
+        queued[0].result(timeout=1)
+    pool.shutdown(wait=True)
+
+
+def test_a_pool_started_after_all_is_ended_at_once():
+    gate = _Gate()
+    gate.open.set()
+    start = _Stuck(then=gate)
+    pool = StartingPool(start, start.abandon)
+    queued = pool.submit(_where, 1)
+    pool.abandon_start()
+    assert pool.pool is None and queued.cancelled()
+    processes = list(gate.workers[0].values())
+    assert processes and not any(process.is_alive() for process in processes)
+
+
+def test_abandoning_a_finished_start_changes_nothing():
+    gate = _Gate()
+    gate.open.set()
+    calls: list[int] = []
+    pool = StartingPool(gate, lambda: calls.append(1))
+    try:
+        assert pool.submit(_where, 1).result(timeout=120)[1] != os.getpid()
+        pool.abandon_start()
+        assert calls == [] and pool.pool is gate.pools[0]
+        assert pool.submit(_where, 2).result(timeout=120)[0] == 2  # still working
+    finally:
+        pool.shutdown(wait=True)
