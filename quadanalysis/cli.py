@@ -810,10 +810,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise_if_interrupted()  # one dropped on the way (in a finalizer) ends it here
     except Interrupted as interrupt:
         _error_line(f"interrupted by {interrupt.name}")
+        _keep_the_interrupted_work(interrupt)
         _leave_to_the_system()
         return interrupt.exit_status
-    except KeyboardInterrupt:  # raised by something else than our handler
+    except KeyboardInterrupt as interrupt:  # raised by something else than our handler
         _error_line("interrupted")
+        _keep_the_interrupted_work(interrupt)
         _leave_to_the_system()
         return 130
     except BrokenPipeError:
@@ -861,6 +863,23 @@ def _flush_output() -> bool:
     except (BrokenPipeError, ValueError):
         pass
     return flushed
+
+
+#: The last interrupt's exception (:func:`_keep_the_interrupted_work`).
+_INTERRUPTED_WORK: list[BaseException] = []
+
+
+def _keep_the_interrupted_work(interrupt: BaseException) -> None:
+    """Keep ``interrupt``, and so the frames of the work it cut short, alive until the exit.
+
+    Released at the end of the handler, those frames' objects are finalized then, after the
+    command's one line: llvmlite's, of a module numba was compiling when the signal came, were
+    half-built (a ``PassBuilder`` whose ``__init__`` the interrupt ended) and printed an
+    AttributeError's traceback from ``__del__`` (seen once in about 30 runs). At the exit
+    llvmlite's finalizers do nothing. Only the last interrupt is kept, for callers that run
+    :func:`main` many times in one process.
+    """
+    _INTERRUPTED_WORK[:] = [interrupt]
 
 
 def _leave_to_the_system() -> None:

@@ -171,10 +171,14 @@ def _dropped(handler: _Handler, previous: Callable[[Any], None], unraisable: Any
     """``sys.unraisablehook`` inside :func:`handle_signals`: an :class:`Interrupted` that
     Python dropped is raised again (the watcher signals the main thread, whose handler raises
     it; not from here, where it would be dropped for good: the handler, run inside this hook,
-    asks for it again instead); anything else goes to the previous hook."""
+    asks for it again instead); anything else goes to the previous hook, unless an interrupt
+    is under way: then it is a finalizer of the work the interrupt cut short (llvmlite's, of
+    a module numba was compiling), and the command's one line says what happened."""
     error = unraisable.exc_value
     if isinstance(error, Interrupted) and handler.again is not None:
         handler.drop(error.signum)
+        return
+    if handler.received:
         return
     previous(unraisable)
 

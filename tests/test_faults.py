@@ -511,7 +511,7 @@ def test_a_signal_while_the_report_module_imports_stops_the_server_too(tmp_path,
     # 0.3 s: the command is importing the report then (about a second)
     status, err, took = _signal_after_the_server_starts(process, 0.3, signum)
     assert status == 128 + signum, err
-    assert err.splitlines() == [f"quadanalysis: interrupted by {signal.Signals(signum).name}"]
+    assert err.splitlines() == [f"quadanalysis: interrupted by {signal.Signals(signum).name}"], err
     # not after the server's imports: left to itself, the server went on importing for about
     # 2 s after the command had exited, holding its stderr open
     assert took < 1.0
@@ -551,7 +551,7 @@ def test_a_signal_while_the_workers_wait_for_their_server_does_not_wait_with_the
         process, 4.0, signal.SIGTERM, lambda: _workers_forked(process.pid) == 0
     )
     assert status == 143, err
-    assert err.splitlines() == ["quadanalysis: interrupted by SIGTERM"]
+    assert err.splitlines() == ["quadanalysis: interrupted by SIGTERM"], err
     assert took < 3.0  # not the server's compilation (about 20 s more)
     assert _survivors(process.pid, wait=0.3) == []
     assert not (tmp_path / "out").exists()

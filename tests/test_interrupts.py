@@ -176,6 +176,19 @@ def test_other_dropped_exceptions_go_to_the_hook_of_before(dropped):
     assert sys.unraisablehook is not None and dropped is not None
 
 
+def test_once_interrupted_the_finalizers_of_the_work_cut_short_stay_quiet(dropped):
+    class Failing:
+        def __del__(self):
+            raise ValueError("left half-built by the interrupt")
+
+    with handle_signals():
+        with pytest.raises(Interrupted):
+            os.kill(os.getpid(), signal.SIGTERM)
+            _spin(5.0)
+        Failing()  # collected during the clean-up
+    assert dropped == []
+
+
 def test_the_check_raises_for_a_signal_whose_exception_was_lost(monkeypatch):
     import quadanalysis.interrupts as interrupts
 
@@ -202,3 +215,30 @@ def test_the_command_ends_interrupted_after_a_signal_lost_on_the_way(capfd, monk
     monkeypatch.setattr(cli, "_run", run_losing_a_signal)
     assert cli.main(["robustness"]) == 129
     assert capfd.readouterr().err == "quadanalysis: interrupted by SIGHUP\n"
+
+
+def test_the_work_an_interrupt_cut_short_is_not_finalized_after_the_command_s_line(
+    capfd, monkeypatch
+):
+    """Its objects are finalized at the exit (where llvmlite's do nothing), not after the
+    command's one line (where a half-built one printed a traceback)."""
+    import gc
+
+    from quadanalysis import cli
+
+    class HalfBuilt:
+        def __del__(self):
+            print("finalized", file=sys.stderr)
+
+    def interrupted_run(argv):
+        work = HalfBuilt()  # noqa: F841 - alive in this frame when the interrupt comes
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(cli, "_run", interrupted_run)
+    monkeypatch.setattr(cli, "_leave_to_the_system", lambda: None)  # the heap stays collectable
+    assert cli.main(["robustness"]) == 143
+    gc.collect()
+    assert capfd.readouterr().err == "quadanalysis: interrupted by SIGTERM\n"
+    cli._INTERRUPTED_WORK.clear()  # what the exit does
+    gc.collect()
+    assert capfd.readouterr().err == "finalized\n"
