@@ -249,6 +249,114 @@ def test_any_plant_parameters_equal_the_python_engine(mass, factor, force, gust,
     assert_equal_runs(fast, slow)
 
 
+# ------------------------------------------------------------------ laws in Python (the MPC)
+# A law the kernel does not know runs in Python at its samples, the uncertain plant stepped,
+# recorded and checked by the kernel in between: bit for bit the pure-Python engine.
+
+
+def _mpc():
+    from quadanalysis.controllers.mpc import MPC
+
+    return MPC(P)
+
+
+def _held_engine_calls(monkeypatch):
+    """Count the compiled held driver's runs (it must be what ran, not the whole-law kernel)."""
+    from quadanalysis.compiled import uncertain
+
+    calls = []
+    held = uncertain._run_held
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return held(*args, **kwargs)
+
+    monkeypatch.setattr(uncertain, "_run_held", counted)
+    return calls
+
+
+@needs_numba
+@pytest.mark.parametrize("lag", [False, True], ids=["no-lag", "lag"])
+@pytest.mark.parametrize("wrappers", [False, True], ids=["bare", "noise-delay"])
+def test_python_law_batches_with_a_compiled_plant_equal_the_python_engine(
+    lag, wrappers, monkeypatch
+):
+    calls = _held_engine_calls(monkeypatch)
+    runs = list(range(N))
+    fast, slow = run_both(
+        lambda: wrapped(_mpc, noise=wrappers, delay=2 if wrappers else 0, runs=runs),
+        lambda: plant(lag),
+        batch_size=N,
+        saturate=True,
+        record_step=0.01,
+        record_runs=[1, 4],
+        metrics=True,
+    )
+    assert calls == [1]
+    assert_equal_runs(fast, slow, tol=0.0)
+    np.testing.assert_array_equal(fast.solver_failures, slow.solver_failures)
+    assert fast.state.shape == (2, 301, 3 if lag else 2)
+    assert np.isfinite(fast.state).all() and set(fast.signals)
+    # the draws act: no two runs alike
+    assert len({round(float(v), 9) for v in fast.metrics["iae"]}) == N
+
+
+@needs_numba
+@pytest.mark.parametrize("lag", [False, True], ids=["no-lag", "lag"])
+def test_a_python_law_s_single_run_with_a_compiled_plant_equals_the_python_engine(
+    lag, monkeypatch
+):
+    calls = _held_engine_calls(monkeypatch)
+    run = 3
+    fast, slow = run_both(
+        lambda: wrapped(_mpc, noise=True, delay=1, runs=[run]),
+        lambda: plant(lag, single=True, run=run),
+        saturate=True,
+        metrics=True,
+    )
+    assert calls == [1]
+    assert_equal_runs(fast, slow, tol=0.0)
+    assert isinstance(fast.peak_thrust, float) and np.isfinite(fast.state).all()
+
+
+@needs_numba
+def test_a_diverging_python_law_run_equals_the_python_engine():
+    """A run pushed away by a large force diverges at the same plant step (between two
+    controller samples), its records, signals and metrics NaN from there on."""
+    force = FORCE.copy()
+    force[2] = 60.0
+    fast, slow = run_both(
+        lambda: wrapped(_mpc, noise=True, delay=0, runs=list(range(N))),
+        lambda: plant(True, force=force),
+        duration=6.0,
+        batch_size=N,
+        saturate=True,
+        divergence_bound=5.0,
+        metrics=True,
+    )
+    assert_equal_runs(fast, slow, tol=0.0)
+    assert fast.diverged.tolist() == [i == 2 for i in range(N)]
+    assert np.isnan(fast.state[2, -1]).all() and np.isnan(fast.metrics["rmse"][2])
+    step = fast.divergence_time[2] / 1e-3
+    assert abs(step - round(step)) < 1e-6 and round(step) % 50 != 0  # not at a sample
+    assert all(np.isnan(v[2, -1]) for v in fast.signals.values())
+
+
+@needs_numba
+def test_a_stack_with_a_python_law_runs_whole_with_a_compiled_plant(monkeypatch):
+    """A stack the whole-law kernel cannot take (an MPC beside a PID) runs as one Python law."""
+    calls = _held_engine_calls(monkeypatch)
+
+    def make():
+        from quadanalysis.controllers.mpc import MPC
+
+        return StackedControllers([(PID(P, dt=0.05), 2), (MPC(P), N - 2)])
+
+    fast, slow = run_both(make, lambda: plant(False), batch_size=N, saturate=True)
+    assert calls == [1]
+    assert_equal_runs(fast, slow, tol=0.0)
+
+
 @needs_numba
 def test_uncovered_controllers_keep_the_python_engine():
     p = plant(True)

@@ -619,7 +619,8 @@ def run_hover_held(
 
     The law runs in Python at its samples exactly as in the pure-Python engine (same
     divergence check first, diverged runs of a batch frozen at 0); between samples the kernel
-    holds its output, steps the plant, records and checks. None if the plant does not fit.
+    holds its output, steps the plant, records and checks (:func:`run_held`). None if the
+    plant does not fit.
     """
     single = batch_size is None
     n = 1 if single else batch_size
@@ -628,33 +629,122 @@ def run_hover_held(
         return None
     kernels = _kernels()
     x = np.array(np.broadcast_to(x0, (n, 2)), dtype=float)
-    held = np.zeros((n, 2))
-    held[:, 1] = math.nan
-    acc = np.zeros((n, 3))
-    acc[:, 0] = -math.inf
-    signal = np.zeros(n)
-    law_state = np.zeros((n, 3))
-    diverged = np.zeros(n, dtype=np.bool_)
-    divergence_time = np.full(n, math.nan)
-    n_rec = n_steps // rec_ratio + 1
-    index = np.full(n, -1, dtype=np.int64)
-    rows = np.arange(n) if record_rows is None else record_rows
-    index[rows] = np.arange(rows.size)
-    rec_x, rec_u, rec_cmd, no_signal = _record_arrays(rows.size, n_rec, False)
-    stores: dict[str, np.ndarray] = {}
-    if metric_setup is None:
-        metric_on, z_fine = False, np.zeros(1)
-        q = np.zeros(online.N_PARAMETER_SLOTS)
-        met = np.zeros((1, online.N_METRIC_SLOTS))
-    else:
-        metric_on = True
-        z_fine, q = metric_setup
-        met = np.zeros((n, online.N_METRIC_SLOTS))
-    low, high = limits if limits is not None else (-math.inf, math.inf)
-    limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
+    run = HeldRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, 2)
+    rec_x, rec_u, rec_cmd, no_signal = _record_arrays(run.rows.size, run.n_rec, False)
+    run.records = (rec_x, rec_u, rec_cmd)
     refs = np.ascontiguousarray(references, dtype=float)
     g = float(plant.g)
     kernel = kernels.hover_runs_parallel if _threaded(n, n_steps) else kernels.hover_runs
+
+    def advance(k: int, k_next: int) -> None:
+        kernel(
+            k, k_next, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, refs, mass, g,
+            3, np.zeros(11), run.law_state, x, run.held, run.acc, run.signal, run.diverged,
+            run.divergence_time, limits is not None, run.low, run.high, run.limit_tolerance,
+            bound, single, run.index, rec_x, rec_u, rec_cmd, no_signal, run.metric_on,
+            run.z_fine, run.q, run.met,
+        )  # fmt: skip
+
+    return run_held(
+        run, controller, x, n_steps, plant_step, ctrl_ratio, record_step, refs, bound,
+        progress, advance,
+    )  # fmt: skip
+
+
+class HeldRun:
+    """The arrays a compiled driver of a Python law shares with its kernel (:func:`run_held`):
+    the law's held output, the per-run accumulators, divergence, the records' rows and the
+    online metrics, made as every held driver makes them.
+
+    Parameters
+    ----------
+    n : int
+        Runs (1 for a single run).
+    single : bool
+    n_steps, rec_ratio : int
+    record_rows : ndarray or None
+        The runs whose traces are kept (None: all).
+    metric_setup : (ndarray, ndarray) or None
+        The online metrics' reference grid and parameters.
+    limits : (float, float) or None
+        Thrust limits, N.
+    finite_columns : int
+        State columns that must stay finite (2: z, ż; 3 with a motor lag's thrust).
+    """
+
+    def __init__(
+        self,
+        n: int,
+        single: bool,
+        n_steps: int,
+        rec_ratio: int,
+        record_rows: np.ndarray | None,
+        metric_setup: tuple[np.ndarray, np.ndarray] | None,
+        limits: tuple[float, float] | None,
+        finite_columns: int,
+    ) -> None:
+        self.n, self.single, self.finite_columns = n, single, finite_columns
+        self.held = np.zeros((n, 2))
+        self.held[:, 1] = math.nan
+        self.acc = np.zeros((n, 3))
+        self.acc[:, 0] = -math.inf
+        self.signal = np.zeros(n)
+        self.law_state = np.zeros((n, 3))
+        self.diverged = np.zeros(n, dtype=np.bool_)
+        self.divergence_time = np.full(n, math.nan)
+        self.n_rec = n_steps // rec_ratio + 1
+        self.rec_ratio = rec_ratio
+        self.index = np.full(n, -1, dtype=np.int64)
+        self.rows = np.arange(n) if record_rows is None else record_rows
+        self.index[self.rows] = np.arange(self.rows.size)
+        self.records: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # set by the driver
+        if metric_setup is None:
+            self.metric_on, self.z_fine = False, np.zeros(1)
+            self.q = np.zeros(online.N_PARAMETER_SLOTS)
+            self.met = np.zeros((1, online.N_METRIC_SLOTS))
+        else:
+            self.metric_on = True
+            self.z_fine, self.q = metric_setup
+            self.met = np.zeros((n, online.N_METRIC_SLOTS))
+        self.low, self.high = limits if limits is not None else (-math.inf, math.inf)
+        self.limit_tolerance = 1e-9 * max(1.0, abs(self.high) if math.isfinite(self.high) else 1.0)
+
+    def result(self, signals: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The engine's result dict (:func:`_engine_result`)."""
+        rec_x, rec_u, rec_cmd = self.records
+        return _engine_result(
+            self.single, rec_x, rec_u, rec_cmd, self.diverged, self.divergence_time, self.acc,
+            signals, self.met if self.metric_on else None,
+        )  # fmt: skip
+
+
+def run_held(
+    run: HeldRun,
+    controller: Any,
+    x: np.ndarray,
+    n_steps: int,
+    plant_step: float,
+    ctrl_ratio: int,
+    record_step: float,
+    refs: np.ndarray,
+    bound: float,
+    progress: Callable[[float], None] | None,
+    advance: Callable[[int, int], None],
+) -> dict[str, Any]:
+    """Run ``controller`` (any law, in Python) at its samples while ``advance(k, k_next)``, a
+    kernel, holds its output (``run.law_state[:, 0]``, the held-law code) and steps the plant
+    over plant steps k <= step < k_next, recording and checking.
+
+    At each sample the law sees what the pure-Python engine gives it: the divergence check on
+    the true state ``x`` (N, ≥ 2) first, diverged runs of a batch frozen at 0, level attitude;
+    its :meth:`signals` are recorded over the sample's records. Returns the engine's result.
+    """
+    single, n, rows, index = run.single, run.n, run.rows, run.index
+    rec_x, rec_u, rec_cmd = run.records
+    diverged, divergence_time = run.diverged, run.divergence_time
+    rec_ratio, n_rec = run.rec_ratio, run.n_rec
+    width = run.finite_columns
+    stores: dict[str, np.ndarray] = {}
     law = controller.altitude_thrust
     stride = max(1, n_steps // 20)
     n_ctrl = (n_steps - 1) // ctrl_ratio + 1  # samples at k = j·ctrl_ratio < n_steps
@@ -667,13 +757,14 @@ def run_hover_held(
         if single:
             # Python floats: numpy on one-element arrays would cost more than the segment.
             z, z_dot = float(x[0, 0]), float(x[0, 1])
-            if not (abs(z - refs[j, 0]) <= bound and math.isfinite(z + z_dot)):
+            total = z + z_dot if width == 2 else z + z_dot + float(x[0, 2])
+            if not (abs(z - refs[j, 0]) <= bound and math.isfinite(total)):
                 diverged[0] = True
                 divergence_time[0] = t
                 if index[0] >= 0:
                     rec_x[0, r_lo:] = rec_u[0, r_lo:] = rec_cmd[0, r_lo:] = math.nan
                 break
-            law_state[0, 0] = float(law(t, z, z_dot, 0.0, 0.0, *refs[j].tolist()))
+            run.law_state[0, 0] = float(law(t, z, z_dot, 0.0, 0.0, *refs[j].tolist()))
             if r_hi > r_lo:
                 for key, value in controller.signals().items():
                     store = stores.get(key)
@@ -683,7 +774,7 @@ def run_hover_held(
         else:
             z, z_dot = x[:, 0], x[:, 1]
             with np.errstate(invalid="ignore"):
-                finite = np.isfinite(z) & np.isfinite(z_dot)
+                finite = np.isfinite(x[:, :width]).all(axis=1)
                 bad = ~((np.abs(z - refs[j, 0]) <= bound) & finite) & ~diverged
             if bad.any():
                 diverged |= bad
@@ -696,7 +787,7 @@ def run_hover_held(
             zs = np.where(live, z, 0.0)
             zds = np.where(live, z_dot, 0.0)
             u1 = law(t, zs, zds, 0.0, 0.0, *refs[j].tolist())
-            law_state[:, 0] = np.broadcast_to(np.asarray(u1, dtype=float), (n,))
+            run.law_state[:, 0] = np.broadcast_to(np.asarray(u1, dtype=float), (n,))
             if r_hi > r_lo:
                 live_rows = live[rows]
                 for key, value in controller.signals().items():
@@ -708,42 +799,7 @@ def run_hover_held(
         if progress is not None and not single:
             for m in range(-(-k // stride) * stride, min(k_next, n_steps), stride):
                 progress(m / n_steps)
-        kernel(
-            k,
-            k_next,
-            n_steps,
-            plant_step,
-            ctrl_ratio,
-            rec_ratio,
-            record_step,
-            refs,
-            mass,
-            g,
-            3,
-            np.zeros(11),
-            law_state,
-            x,
-            held,
-            acc,
-            signal,
-            diverged,
-            divergence_time,
-            limits is not None,
-            low,
-            high,
-            limit_tolerance,
-            bound,
-            single,
-            index,
-            rec_x,
-            rec_u,
-            rec_cmd,
-            no_signal,
-            metric_on,
-            z_fine,
-            q,
-            met,
-        )
+        advance(k, k_next)
     if progress is not None and not single:
         progress(1.0)
     # A run that diverged inside a segment had its signals written past its divergence.
@@ -756,10 +812,7 @@ def run_hover_held(
         signals = {} if divergence_time[0] == 0.0 else {k: v[0] for k, v in stores.items()}
     else:
         signals = stores
-    return _engine_result(
-        single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
-        met if metric_on else None,
-    )  # fmt: skip
+    return run.result(signals)
 
 
 # ---------------------------------------------------------------- the 6-DOF plants (issue 13)

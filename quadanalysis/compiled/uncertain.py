@@ -553,13 +553,21 @@ def run_uncertain(
     n_states = plant.n_states
     if x0.shape[-1] != n_states:
         return None
-    parts = _parts(controller, plant, n, single)
-    if parts is None:
-        return None
     table = _plant_table(plant, n, single, plant_step)
     if table is None:
         return None
     plant_par, flags = table
+    parts = _parts(controller, plant, n, single)
+    if parts is None:
+        from quadanalysis.compiled import HELD_MIN_RATIO
+
+        if ctrl_ratio < HELD_MIN_RATIO:
+            return None
+        return _run_held(
+            controller, plant, x0, n, single, n_steps, plant_step, ctrl_ratio, rec_ratio,
+            record_step, references, limits, bound, progress, record_rows, metric_setup,
+            plant_par, flags,
+        )  # fmt: skip
     codes = np.empty(n, dtype=np.int64)
     law_par = np.empty((n, N_LAW_PARAMETERS))
     noisy = np.zeros(n, dtype=np.bool_)
@@ -706,4 +714,51 @@ def run_uncertain(
     return _engine_result(
         single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
         met if metric_on else None,
+    )  # fmt: skip
+
+
+def _run_held(
+    controller, plant, x0, n, single, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step,
+    references, limits, bound, progress, record_rows, metric_setup, plant_par, flags,
+):  # fmt: skip
+    """A law the kernel does not know (the MPC's, wrapped or not) in Python at its samples,
+    the plant stepped, recorded and checked by :func:`uncertain_runs` in between (the
+    held-law code: the law's output in ``law_state[:, 0]``), as
+    :func:`quadanalysis.compiled.run_hover_held` does on the nominal hover plant. The
+    wrappers run in Python inside the law, as in the pure-Python engine."""
+    from quadanalysis.compiled import HeldRun, run_held
+    from quadanalysis.compiled.hover import LAW_HELD
+
+    n_states = plant.n_states
+    run = HeldRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, n_states)
+    rec_x = np.empty((run.rows.size, run.n_rec, n_states))
+    rec_u = np.empty((run.rows.size, run.n_rec, 4))
+    rec_cmd = np.empty((run.rows.size, run.n_rec))
+    run.records = (rec_x, rec_u, rec_cmd)
+    x = np.zeros((n, 3))
+    x[:, :n_states] = np.broadcast_to(x0, (n, n_states))
+    refs = np.ascontiguousarray(references, dtype=float)
+    codes = np.full(n, LAW_HELD, dtype=np.int64)
+    law_par = np.zeros((n, N_LAW_PARAMETERS))
+    quiet = np.zeros(n, dtype=np.bool_)
+    no_noise = np.zeros((n, 1))
+    delays = np.zeros(n, dtype=np.int64)
+    fifo = np.zeros((n, 1))
+    fifo_pos = np.zeros(n, dtype=np.int64)
+    no_signal = np.empty((0, run.n_rec))
+    g = float(plant.g)
+
+    def advance(k: int, k_next: int) -> None:
+        uncertain_runs(
+            k, k_next, n_steps, plant_step, ctrl_ratio, rec_ratio, record_step, refs, g, flags,
+            plant.gust_start, plant.gust_period, plant_par, codes, law_par, run.law_state,
+            k // ctrl_ratio, quiet, no_noise, no_noise, delays, fifo, fifo_pos, x, run.held,
+            run.acc, run.signal, run.diverged, run.divergence_time, limits is not None,
+            run.low, run.high, run.limit_tolerance, bound, single, run.index, rec_x, rec_u,
+            rec_cmd, no_signal, run.metric_on, run.z_fine, run.q, run.met,
+        )  # fmt: skip
+
+    return run_held(
+        run, controller, x, n_steps, plant_step, ctrl_ratio, record_step, refs, bound,
+        progress, advance,
     )  # fmt: skip
