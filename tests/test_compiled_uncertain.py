@@ -303,9 +303,7 @@ def test_python_law_batches_with_a_compiled_plant_equal_the_python_engine(
 
 @needs_numba
 @pytest.mark.parametrize("lag", [False, True], ids=["no-lag", "lag"])
-def test_a_python_law_s_single_run_with_a_compiled_plant_equals_the_python_engine(
-    lag, monkeypatch
-):
+def test_a_python_law_s_single_run_with_a_compiled_plant_equals_the_python_engine(lag, monkeypatch):
     calls = _held_engine_calls(monkeypatch)
     run = 3
     fast, slow = run_both(

@@ -890,3 +890,100 @@ def test_a_worker_yields_to_the_main_process_once_it_renders_figures():
     assert after == min(before + FIGURE_WORKER_NICENESS, 19)
     here_before, here_after = _niceness_after_a_figure()
     assert here_after == here_before
+
+
+# ------------------------------------------------ text metrics shared across figures
+#
+# matplotlib caches text metrics per renderer, and each figure has its own: style's memo keeps
+# them from one figure to the next (style._shared_metrics), keyed by the renderer's class and
+# dpi, while the text rcParams stay as they were.
+
+
+def test_metrics_kept_across_figures_give_the_bytes_of_matplotlibs_path(monkeypatch):
+    from matplotlib.backends.backend_agg import RendererAgg
+    from matplotlib.backends.backend_svg import RendererSVG
+
+    from quadanalysis.figures import style
+
+    plain = {name: _plain_bytes(build, monkeypatch) for name, build in _MEMO_FIGURES.items()}
+    measured = []
+    for renderer in (RendererAgg, RendererSVG):
+        original = renderer.get_text_width_height_descent
+
+        def counted(self, *args, _original=original, **kwargs):
+            measured.append(type(self).__name__)
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(renderer, "get_text_width_height_descent", counted)
+    style._metrics_results.clear()
+    first = {name: figure_bytes(build()) for name, build in _MEMO_FIGURES.items()}
+    assert first == plain
+    assert style._metrics_results  # kept after the last figure
+    fresh = len(measured)
+    measured.clear()
+    again = {name: figure_bytes(build()) for name, build in _MEMO_FIGURES.items()}
+    assert again == plain
+    # the second round measured (almost) nothing again: every string was kept, Agg and SVG
+    assert len(measured) < fresh / 10
+    assert {"RendererAgg", "RendererSVG"} <= {key[0].__name__ for key in style._metrics_results}
+
+
+def test_metrics_kept_for_one_renderer_are_not_another_s(monkeypatch):
+    """A key without the renderer's class and dpi: the SVG would take the PNG's (Agg) metrics."""
+    from quadanalysis.figures import style
+
+    build = _MEMO_FIGURES["categorical_bars"]
+    plain = _plain_bytes(build, monkeypatch)
+    shared = style._shared_metrics
+
+    def keyed_on_too_little(original):
+        kept = {}
+
+        def metrics(renderer, text, fontprop, ismath, dpi):
+            key = (text, fontprop.copy(), ismath)
+            if key not in kept:
+                kept[key] = original(renderer, text, fontprop, ismath, dpi)
+            return kept[key]
+
+        return metrics
+
+    style._metrics_results.clear()
+    assert figure_bytes(build()) == plain
+    monkeypatch.setattr(style, "_shared_metrics", keyed_on_too_little)
+    assert figure_bytes(build()) != plain
+    monkeypatch.setattr(style, "_shared_metrics", shared)
+    assert figure_bytes(build()) == plain
+
+
+def test_kept_metrics_are_measured_again_under_other_text_settings(monkeypatch):
+    import matplotlib
+
+    from quadanalysis.figures import style
+
+    build = _MEMO_FIGURES["lines_offset_log"]
+    default = figure_bytes(build())  # metrics kept under the report's text settings
+    assert style._metrics_results
+    other = {"text.hinting": "no_hinting"}
+    assert all(key not in style.RC_PARAMS for key in other)
+    with matplotlib.rc_context(other):
+        plain = _plain_bytes(build, monkeypatch)
+        remembered = figure_bytes(build())
+    assert plain != default  # the setting changes the text's metrics
+    assert remembered == plain
+    assert figure_bytes(build()) == default
+    # and that is the settings' check: without it the kept metrics would be taken
+    monkeypatch.setattr(style, "_text_rc", lambda: ())
+    figure_bytes(build())
+    with matplotlib.rc_context(other):
+        assert figure_bytes(build()) != plain
+
+
+def test_the_text_settings_are_read_without_a_warning():
+    import warnings
+
+    from quadanalysis.figures import style
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        settings = dict(style._text_rc())
+    assert "text.hinting" in settings and "mathtext.fontset" in settings

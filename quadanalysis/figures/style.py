@@ -460,6 +460,73 @@ def _remembering_layout(original: Callable[..., Any]) -> Callable[..., Any]:
     return _get_layout
 
 
+#: Text metrics (width, height, descent in pixels) kept from one figure to the next in this
+#: process, and the text rcParams they were measured under (:func:`_text_rc`).
+_metrics_results: dict[tuple, tuple[float, float, float]] = {}
+_metrics_rc: tuple = ()
+_metrics_original: Callable[..., Any] | None = None
+#: Beyond this many entries the kept metrics are dropped (a long session of other figures).
+_METRICS_KEPT = 50_000
+
+
+def _text_rc() -> tuple:
+    """The rcParams that text metrics depend on (fonts, hinting, kerning, mathtext, TeX)."""
+    rc = matplotlib.rcParams
+    # read as stored: reading a deprecated key the usual way would print a warning
+    read = getattr(rc, "_get", rc.__getitem__)
+    return tuple(
+        (key, repr(read(key)))
+        for key in sorted(rc)
+        if key.startswith(("font.", "text.", "mathtext."))
+    )
+
+
+def _metric_renderers() -> tuple[type, ...]:
+    """Renderers whose text metrics depend on the text, font, math flag and dpi alone, not
+    on the instance: Agg (FreeType at the renderer's dpi) and SVG (the shared text-to-path
+    converter, at 72 dpi)."""
+    from matplotlib.backends.backend_agg import RendererAgg
+    from matplotlib.backends.backend_svg import RendererSVG
+
+    return (RendererAgg, RendererSVG)
+
+
+def _shared_metrics(original: Callable[..., Any]) -> Callable[..., Any]:
+    """``matplotlib.text._get_text_metrics_with_cache`` (``original``), its results kept in
+    :data:`_metrics_results` across figures.
+
+    matplotlib's own cache is per renderer instance, and every figure has its own: the tick
+    labels, axis labels and legends that figures share ("0", "t (s)") were measured again
+    for each (FreeType's layout of the string, mathtext parsed again), about 85 % of the
+    measurements of the report's figures. The key is the renderer's class and dpi, the
+    text, a copy of the font properties (compared by their hash, as matplotlib's cache
+    compares them), the math flag and the figure's dpi; another renderer class measures on
+    matplotlib's path.
+    """
+    from matplotlib.backends.backend_mixed import MixedModeRenderer
+
+    classes = _metric_renderers()
+
+    def _get_text_metrics_with_cache(renderer, text, fontprop, ismath, dpi):
+        # the SVG's renderer is a mixed-mode one, which measures with the renderer it wraps
+        # (the vector one, or the raster one while an artist is rasterized)
+        measuring = renderer._renderer if type(renderer) is MixedModeRenderer else renderer
+        if type(measuring) not in classes:
+            return original(renderer, text, fontprop, ismath, dpi)
+        key = (type(measuring), getattr(measuring, "dpi", None), text, fontprop.copy(), ismath,
+               dpi)  # fmt: skip
+        found = _metrics_results.get(key)
+        if found is None:
+            found = original(renderer, text, fontprop, ismath, dpi)
+            if len(_metrics_results) >= _METRICS_KEPT:
+                _metrics_results.clear()
+            _metrics_results[key] = found
+        return found
+
+    _get_text_metrics_with_cache.remembers = original  # type: ignore[attr-defined]
+    return _get_text_metrics_with_cache
+
+
 def _text_layout_available() -> bool:
     """``Text._get_layout`` is there, with the signature :func:`_remembering_layout` expects."""
     import inspect
@@ -479,15 +546,26 @@ def _text_layout_memo() -> Iterator[None]:
 
     The class's method is replaced (texts are created during a draw: new tick labels), by the
     first of blocks that nest or overlap across threads, and restored, the results dropped, by
-    the last.
+    the last. Text metrics are shared across figures meanwhile (:func:`_shared_metrics`) and
+    kept for the next block, unless the text rcParams have changed since.
     """
-    global _layout_users, _layout_original
+    global _layout_users, _layout_original, _metrics_original, _metrics_rc
+    import matplotlib.text as text_module
+
     with _layout_lock:
         active = _layout_users > 0 or _text_layout_available()
         if active:
             if _layout_users == 0:
                 _layout_original = Text._get_layout
                 Text._get_layout = _remembering_layout(_layout_original)
+                rc = _text_rc()
+                if rc != _metrics_rc:  # measured under other text settings: measure again
+                    _metrics_results.clear()
+                    _metrics_rc = rc
+                metrics = getattr(text_module, "_get_text_metrics_with_cache", None)
+                if callable(metrics):
+                    _metrics_original = metrics
+                    text_module._get_text_metrics_with_cache = _shared_metrics(metrics)
             _layout_users += 1
     try:
         yield
@@ -499,6 +577,9 @@ def _text_layout_memo() -> Iterator[None]:
                     Text._get_layout = _layout_original
                     _layout_original = None
                     _layout_results.clear()
+                    if _metrics_original is not None:
+                        text_module._get_text_metrics_with_cache = _metrics_original
+                        _metrics_original = None
 
 
 #: Set False to render every figure on matplotlib's own path (tests compare the two).
