@@ -53,17 +53,18 @@ import importlib
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.spatial.transform import Rotation
 
 from quadanalysis.attitude import PDAttitude
 from quadanalysis.controllers.pid import PID
 from quadanalysis.model import full_dynamics, rotor_inputs, rotor_speeds
 from quadanalysis.params import QuadParams
 from quadanalysis.simulate import FullPlant, simulate
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "INSTALL_HINT",
@@ -345,8 +346,16 @@ def crazyflie_vehicle() -> Vehicle:
     return Vehicle("crazyflie", params, frame_yaw, rotorpy_params)
 
 
+def _rotation_class() -> type[Rotation]:
+    # imported when used: the report's main process imports this module only to ask whether
+    # RotorPy is there, and scipy.spatial with scipy.integrate is 0.4 s of its start-up
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
 def _rotation_ned(phi: Any, theta: Any, psi: Any) -> Rotation:
-    return Rotation.from_euler("ZYX", np.stack([psi, theta, phi], axis=-1))
+    return _rotation_class().from_euler("ZYX", np.stack([psi, theta, phi], axis=-1))
 
 
 def to_rotorpy_state(x: np.ndarray, vehicle: Vehicle, omega: np.ndarray) -> dict[str, np.ndarray]:
@@ -372,7 +381,7 @@ def to_rotorpy_state(x: np.ndarray, vehicle: Vehicle, omega: np.ndarray) -> dict
     return {
         "x": FLIP @ x[[8, 10, 6]],
         "v": FLIP @ x[[9, 11, 7]],
-        "q": Rotation.from_matrix(rotation).as_quat(),
+        "q": _rotation_class().from_matrix(rotation).as_quat(),
         "w": body @ x[[1, 3, 5]],
         "wind": np.zeros(3),
         "rotor_speeds": np.array(omega, dtype=float),
@@ -383,8 +392,9 @@ def from_rotorpy_state(state: dict[str, np.ndarray], vehicle: Vehicle) -> np.nda
     """The paper's 12-state of a RotorPy state: Euler angles (ZYX, rad), *body* rates (FRD,
     rad/s) in slots 1, 3, 5, NED position (m) and velocity (m/s)."""
     body = vehicle.body_map
-    rotation = FLIP @ Rotation.from_quat(state["q"]).as_matrix() @ body
-    psi, theta, phi = Rotation.from_matrix(rotation).as_euler("ZYX")
+    rotation_class = _rotation_class()
+    rotation = FLIP @ rotation_class.from_quat(state["q"]).as_matrix() @ body
+    psi, theta, phi = rotation_class.from_matrix(rotation).as_euler("ZYX")
     rates = body.T @ np.asarray(state["w"], float)
     position = FLIP @ np.asarray(state["x"], float)
     velocity = FLIP @ np.asarray(state["v"], float)
@@ -719,6 +729,8 @@ _RUNS: dict[str, tuple[float, float, float]] = {
 
 
 def _integrate(params: QuadParams, x0, u, omega_r, times, kinematics) -> np.ndarray:
+    from scipy.integrate import solve_ivp
+
     sol = solve_ivp(
         lambda t, x: full_dynamics(x, u, params, omega_r, kinematics),
         (0.0, float(times[-1])),

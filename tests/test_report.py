@@ -837,16 +837,21 @@ planned = plan_figures(study)
 pickle.dumps([p.draw for p in planned])  # what goes to the workers
 entries = {p.key: {"status": "ok", "files": {}} for p in planned}
 report.results_data(study, entries)
+from quadanalysis import xval
+
+xval.rotorpy_available()  # the study asks, in this process, whether to cross-check
+heavy = ("scipy.signal", "scipy.optimize", "scipy.integrate", "scipy.spatial")
 print(" ".join(sorted(m for m in sys.modules if m.split(".")[0] == "control"
-                      or m.startswith("scipy.signal"))))
+                      or m.startswith(heavy))))
 """
 
 
 def test_the_main_process_never_imports_python_control(light_report, tmp_path):
     """What the report's main process does with a study computed on the workers (its
-    stability evidence unpickled, the figures planned and sent, results.json assembled)
-    needs no python-control: its import (with scipy.signal, about 1 s) stays on the
-    workers."""
+    stability evidence unpickled, the figures planned and sent, results.json assembled, the
+    cross-check asked for) needs no python-control: its import (with scipy.signal, about
+    1 s) stays on the workers, and so do scipy.optimize (the margins' refinement, 0.4 s)
+    and scipy.integrate and scipy.spatial (the cross-check's, 0.4 s)."""
     import pickle
     import subprocess
     import sys

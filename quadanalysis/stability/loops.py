@@ -38,7 +38,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.optimize
 
 from quadanalysis.formatting import reason_key
 
@@ -403,6 +402,10 @@ def _refine_extremum(
     low = math.log10(omega[max(index - 1, 0)])
     high = math.log10(omega[min(index + 1, omega.size - 1)])
     if high > low:
+        # imported here: the report's main process imports this module for its types and
+        # never refines a margin, and scipy.optimize is 0.4 s of its start-up
+        import scipy.optimize
+
         sign = -1.0 if maximize else 1.0
         result = scipy.optimize.minimize_scalar(
             lambda x: sign * function(10.0**x),
