@@ -4,8 +4,9 @@
 default ``[robustness]`` effects, 20 s step, record step 10 ms) through the engine plus the
 metric reduction, after one untimed warm-up; median, min and max over ``REPEATS`` repeats (time
 with ``time.perf_counter``). It also times the report's default (``report_samples`` = 200) for
-the three controllers together. Returns a plain dict (``rows`` and ``details``) that
-``bench/run.py`` integrates.
+the three controllers together, and the MPC's campaign with its plant stepped by the compiled
+kernel between its samples against the pure-Python engine (interleaved, the metrics compared
+bit for bit). Returns a plain dict (``rows`` and ``details``) that ``bench/run.py`` integrates.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -50,6 +53,44 @@ def _campaign(config, settings, draws, name: str) -> dict[str, Any]:
                                              settings))  # fmt: skip
 
 
+def _held_plant_rows(config, settings, draws, repeats) -> tuple[dict, dict] | None:
+    """The MPC's campaign, its plant compiled (the law in Python at its samples) and on the
+    pure-Python engine, interleaved; None without numba."""
+    from quadanalysis import compiled
+
+    if not compiled.available():
+        return None
+    from quadanalysis.compiled import uncertain
+
+    held = uncertain._run_held
+    times: dict[str, list[float]] = {"compiled plant": [], "python engine": []}
+    results: dict[str, Any] = {}
+    try:
+        for _ in range(repeats):
+            for label, driver in (("compiled plant", held),
+                                  ("python engine", lambda *args, **kwargs: None)):  # fmt: skip
+                uncertain._run_held = driver
+                start = time.perf_counter()
+                results[label] = run_metrics(simulate_draws(config, "mpc", draws, settings),
+                                             settings)  # fmt: skip
+                times[label].append(time.perf_counter() - start)
+    finally:
+        uncertain._run_held = held
+    same = all(
+        np.array_equal(np.asarray(results["compiled plant"][key]),
+                       np.asarray(results["python engine"][key]), equal_nan=True)
+        for key in results["python engine"]
+    )  # fmt: skip
+    fast = statistics.median(times["compiled plant"])
+    slow = statistics.median(times["python engine"])
+    row = {"section": SECTION,
+           "name": f"mpc: {len(draws)}-sample campaign, compiled plant vs pure-Python engine",
+           "stats": _stats(times["compiled plant"]), "target": None,
+           "note": f"{slow / fast:.2f}x faster ({slow:.2f} s on the pure-Python engine); "
+           f"metrics bit for bit: {same}"}  # fmt: skip
+    return row, {key: _stats(value) for key, value in times.items()} | {"identical": same}
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     """Time the campaigns; ``quick`` uses 100 samples and one repeat."""
     config = load_config(None)
@@ -71,6 +112,10 @@ def run(quick: bool = False) -> dict[str, Any]:
                                            "success_rate": stats["success_rate"]}  # fmt: skip
         rows.append({"section": SECTION, "name": f"{name}: {samples}-sample campaign",
                      "stats": _stats(times), "target": None, "note": ""})  # fmt: skip
+    held = _held_plant_rows(config, settings, draws, repeats)
+    if held is not None:
+        rows.append(held[0])
+        details["mpc_compiled_plant"] = held[1]
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
