@@ -30,6 +30,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -83,6 +84,9 @@ class _Handler:
         #: the next call, which ``again`` (the watcher thread) brings about.
         self.lost: int | None = None
         self.again: Callable[[int], None] | None = None
+        #: How many calls of the hook (:func:`_dropped`) the main thread is inside: the
+        #: watcher holds a signal asked for again until it is 0 (:meth:`_Watcher.signal_again`).
+        self.in_hook = 0
 
     def __call__(self, signum: int, frame: Any) -> None:
         lost, self.lost = self.lost, None
@@ -138,7 +142,8 @@ def handle_signals() -> Iterator[None]:
     compile was lost about one time in eight. The same holds in a finalizer (``__del__``).
     Such a dropped :class:`Interrupted` reaches ``sys.unraisablehook``, replaced here: it
     asks the watcher to signal the main thread again, whose handler raises it again, until it
-    is raised where it propagates.
+    is raised where it propagates. The watcher sends it once the main thread has left the
+    hook (a handler run inside the hook would ask again, each call inside the last).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -152,7 +157,7 @@ def handle_signals() -> Iterator[None]:
             previous[signum] = signal.signal(signum, handler)
         except (OSError, ValueError):  # pragma: no cover - not settable here
             pass
-    watcher = _Watcher()
+    watcher = _Watcher(lambda: handler.in_hook > 0)
     if watcher.thread is not None:
         handler.again = watcher.signal_again
     previous_hook = sys.unraisablehook
@@ -174,13 +179,17 @@ def _dropped(handler: _Handler, previous: Callable[[Any], None], unraisable: Any
     asks for it again instead); anything else goes to the previous hook, unless an interrupt
     is under way: then it is a finalizer of the work the interrupt cut short (llvmlite's, of
     a module numba was compiling), and the command's one line says what happened."""
-    error = unraisable.exc_value
-    if isinstance(error, Interrupted) and handler.again is not None:
-        handler.drop(error.signum)
-        return
-    if handler.received:
-        return
-    previous(unraisable)
+    handler.in_hook += 1
+    try:
+        error = unraisable.exc_value
+        if isinstance(error, Interrupted) and handler.again is not None:
+            handler.drop(error.signum)
+            return
+        if handler.received:
+            return
+        previous(unraisable)
+    finally:
+        handler.in_hook -= 1
 
 
 def _inside_the_hook(frame: Any) -> bool:
@@ -197,8 +206,15 @@ class _Watcher:
 
     #: Added to a signal number in the pipe: "send this one again", never a signal itself.
     AGAIN = 128
+    #: How long a signal asked for again waits for the main thread to leave the hook, s.
+    HOOK_WAIT = 2.0
 
-    def __init__(self) -> None:
+    def __init__(self, in_hook: Callable[[], bool] = lambda: False) -> None:
+        #: Whether the main thread is inside the hook: a signal sent again then would run
+        #: the handler there, which asks for it again, and so on, each call inside the last
+        #: (under load the watcher answered before the hook returned: the recursion ended
+        #: in a RecursionError inside the hook, and the interrupt was lost).
+        self.in_hook = in_hook
         self.previous_fd: int | None = None
         self.thread: threading.Thread | None = None
         self.read_fd, self.write_fd = os.pipe()
@@ -231,10 +247,17 @@ class _Watcher:
                 # and the handler ignores every signal after the first.
                 if signum in HANDLED_SIGNALS and (again or not forwarded):
                     forwarded = True
+                    if again:
+                        self._wait_for_the_hook()
                     try:
                         signal.pthread_kill(main, signum)
                     except (OSError, ProcessLookupError):
                         pass
+
+    def _wait_for_the_hook(self) -> None:
+        deadline = time.monotonic() + self.HOOK_WAIT
+        while self.in_hook() and time.monotonic() < deadline:
+            time.sleep(0.001)
 
     def signal_again(self, signum: int) -> None:
         """Have the watcher send ``signum`` to the main thread (from any thread)."""

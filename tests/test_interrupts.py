@@ -165,6 +165,38 @@ def test_an_interrupt_python_drops_is_raised_again_at_once(dropped, where, signu
     assert time.monotonic() - left < 1.0
 
 
+@pytest.mark.parametrize("where", [_signal_in_a_finalizer, _signal_in_a_ctypes_callback])
+def test_a_signal_asked_for_again_waits_until_the_hook_has_returned(dropped, where, monkeypatch):
+    """Under load the watcher sent the signal again while the main thread was still inside
+    the hook: the handler ran there, asked for it again, and so on, each call inside the last,
+    until a RecursionError inside the hook lost the interrupt (seen once in make test). Here
+    the main thread is slow to leave the hook after each request, as under load."""
+    from quadanalysis import interrupts
+
+    ask = interrupts._Watcher.signal_again
+    handler_code = interrupts._Handler.__call__.__code__
+    nesting = []  # handler calls on the stack at each request
+
+    def slow_to_return(self, signum):
+        frame, depth = sys._getframe(), 0
+        while frame is not None:
+            depth += frame.f_code is handler_code
+            frame = frame.f_back
+        nesting.append(depth)
+        ask(self, signum)
+        _spin(0.01)  # long enough for the watcher to answer before the hook returns
+
+    monkeypatch.setattr(interrupts._Watcher, "signal_again", slow_to_return)
+    with handle_signals():
+        with pytest.raises(Interrupted) as raised:
+            where(signal.SIGTERM)
+            _spin(5.0)
+    assert raised.value.signum == signal.SIGTERM
+    assert dropped == []
+    # asked again from the hook, or from a handler run inside it: never one inside another
+    assert nesting and max(nesting) <= 1
+
+
 def test_other_dropped_exceptions_go_to_the_hook_of_before(dropped):
     class Failing:
         def __del__(self):
