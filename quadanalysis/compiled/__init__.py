@@ -16,7 +16,10 @@
   uncertain`): :class:`~quadanalysis.robustness.plants.UncertainHoverPlant` (every parameter
   per run, with or without the motor lag) with those laws or the LQR under measurement noise
   (drawn by numpy, block by block, from the wrapper's streams) and output delay, several
-  stacked in one batch.
+  stacked in one batch; any other law there (the MPC's, wrapped or not, or a stack holding
+  one) sampled at least every :data:`HELD_MIN_RATIO` plant steps runs in Python at its
+  samples, the plant stepped by the kernel in between (:func:`run_held`, as on the hover
+  plant).
 
 The 6-DOF plants (:class:`~quadanalysis.simulate.FullPlant`,
 :class:`~quadanalysis.robustness.plants.DisturbedFullPlant`) with the PD attitude stabilizer
