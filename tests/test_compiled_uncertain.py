@@ -170,13 +170,16 @@ def test_the_noise_and_the_gust_are_seen_by_the_kernel():
 
 
 @needs_numba
-@pytest.mark.parametrize("law", ["pid", "smc-sat"])
+@pytest.mark.parametrize("law", ["pid", "smc-sat", "mpc"])
 def test_a_diverging_draw_equals_the_python_engine(law):
-    """A run pushed away by a large force diverges at the same step, its records NaN after."""
+    """A run pushed away by a large force diverges at the same step, its records NaN after;
+    the MPC (its law in Python at its samples, the plant compiled) between two samples, bit
+    for bit, its signals NaN from there on too."""
     force = FORCE.copy()
     force[2] = 60.0  # far beyond what the saturated thrust can hold
+    make = _mpc if law == "mpc" else LAWS[law]
     fast, slow = run_both(
-        lambda: wrapped(LAWS[law], noise=True, delay=0, runs=list(range(N))),
+        lambda: wrapped(make, noise=True, delay=0, runs=list(range(N))),
         lambda: plant(True, force=force),
         duration=6.0,
         batch_size=N,
@@ -184,10 +187,14 @@ def test_a_diverging_draw_equals_the_python_engine(law):
         divergence_bound=5.0,
         metrics=True,
     )
-    assert_equal_runs(fast, slow)
+    assert_equal_runs(fast, slow, tol=0.0 if law == "mpc" else 1e-12)
     assert fast.diverged.tolist() == [i == 2 for i in range(N)]
     assert np.isnan(fast.state[2, -1]).all() and np.isnan(fast.metrics["rmse"][2])
     assert np.isfinite(np.delete(fast.state, 2, axis=0)).all()
+    if law == "mpc":
+        step = fast.divergence_time[2] / 1e-3
+        assert abs(step - round(step)) < 1e-6 and round(step) % 50 != 0  # not at a sample
+        assert all(np.isnan(v[2, -1]) for v in fast.signals.values())
 
 
 @needs_numba
@@ -315,29 +322,6 @@ def test_a_python_law_s_single_run_with_a_compiled_plant_equals_the_python_engin
     assert calls == [1]
     assert_equal_runs(fast, slow, tol=0.0)
     assert isinstance(fast.peak_thrust, float) and np.isfinite(fast.state).all()
-
-
-@needs_numba
-def test_a_diverging_python_law_run_equals_the_python_engine():
-    """A run pushed away by a large force diverges at the same plant step (between two
-    controller samples), its records, signals and metrics NaN from there on."""
-    force = FORCE.copy()
-    force[2] = 60.0
-    fast, slow = run_both(
-        lambda: wrapped(_mpc, noise=True, delay=0, runs=list(range(N))),
-        lambda: plant(True, force=force),
-        duration=6.0,
-        batch_size=N,
-        saturate=True,
-        divergence_bound=5.0,
-        metrics=True,
-    )
-    assert_equal_runs(fast, slow, tol=0.0)
-    assert fast.diverged.tolist() == [i == 2 for i in range(N)]
-    assert np.isnan(fast.state[2, -1]).all() and np.isnan(fast.metrics["rmse"][2])
-    step = fast.divergence_time[2] / 1e-3
-    assert abs(step - round(step)) < 1e-6 and round(step) % 50 != 0  # not at a sample
-    assert all(np.isnan(v[2, -1]) for v in fast.signals.values())
 
 
 @needs_numba

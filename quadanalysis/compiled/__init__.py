@@ -632,7 +632,7 @@ def run_hover_held(
         return None
     kernels = _kernels()
     x = np.array(np.broadcast_to(x0, (n, 2)), dtype=float)
-    run = HeldRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, 2)
+    run = KernelRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, 2)
     rec_x, rec_u, rec_cmd, no_signal = _record_arrays(run.rows.size, run.n_rec, False)
     run.records = (rec_x, rec_u, rec_cmd)
     refs = np.ascontiguousarray(references, dtype=float)
@@ -654,10 +654,11 @@ def run_hover_held(
     )  # fmt: skip
 
 
-class HeldRun:
-    """The arrays a compiled driver of a Python law shares with its kernel (:func:`run_held`):
-    the law's held output, the per-run accumulators, divergence, the records' rows and the
-    online metrics, made as every held driver makes them.
+class KernelRun:
+    """The arrays a kernel driver shares with its kernel: the law's held output and state,
+    the per-run accumulators, divergence, the records' rows and the online metrics (the
+    robustness kernel's driver, :func:`quadanalysis.compiled.uncertain.run_uncertain`, and
+    the drivers of a Python law, :func:`run_held`).
 
     Parameters
     ----------
@@ -700,7 +701,9 @@ class HeldRun:
         self.index = np.full(n, -1, dtype=np.int64)
         self.rows = np.arange(n) if record_rows is None else record_rows
         self.index[self.rows] = np.arange(self.rows.size)
-        self.records: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # set by the driver
+        #: State (R, K, width), inputs (R, K, 4) and command (R, K) records: set by the driver
+        #: (:meth:`empty_records`, or views of the record pool).
+        self.records: tuple[np.ndarray, ...] = ()
         if metric_setup is None:
             self.metric_on, self.z_fine = False, np.zeros(1)
             self.q = np.zeros(online.N_PARAMETER_SLOTS)
@@ -712,6 +715,14 @@ class HeldRun:
         self.low, self.high = limits if limits is not None else (-math.inf, math.inf)
         self.limit_tolerance = 1e-9 * max(1.0, abs(self.high) if math.isfinite(self.high) else 1.0)
 
+    def empty_records(self, width: int) -> tuple[np.ndarray, ...]:
+        """Fresh (uninitialised) records of the kept runs, a state of ``width`` columns: the
+        kernel writes every record of a kept run (NaN from a divergence on)."""
+        rows, n_rec = self.rows.size, self.n_rec
+        self.records = (np.empty((rows, n_rec, width)), np.empty((rows, n_rec, 4)),
+                        np.empty((rows, n_rec)))  # fmt: skip
+        return self.records
+
     def result(self, signals: dict[str, np.ndarray]) -> dict[str, Any]:
         """The engine's result dict (:func:`_engine_result`)."""
         rec_x, rec_u, rec_cmd = self.records
@@ -722,7 +733,7 @@ class HeldRun:
 
 
 def run_held(
-    run: HeldRun,
+    run: KernelRun,
     controller: Any,
     x: np.ndarray,
     n_steps: int,

@@ -585,34 +585,16 @@ def run_uncertain(
 
     x = np.zeros((n, 3))
     x[:, :n_states] = np.broadcast_to(x0, (n, n_states))
-    held = np.zeros((n, 2))
-    held[:, 1] = math.nan
-    acc = np.zeros((n, 3))
-    acc[:, 0] = -math.inf
-    signal = np.zeros(n)
-    law_state = np.zeros((n, 3))
-    diverged = np.zeros(n, dtype=np.bool_)
-    divergence_time = np.full(n, math.nan)
-    n_rec = n_steps // rec_ratio + 1
-    index = np.full(n, -1, dtype=np.int64)
-    rows = np.arange(n) if record_rows is None else record_rows
-    index[rows] = np.arange(rows.size)
+    from quadanalysis.compiled import KernelRun
+
+    run = KernelRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, n_states)
+    held, acc, signal, law_state = run.held, run.acc, run.signal, run.law_state
+    diverged, divergence_time, index, rows = run.diverged, run.divergence_time, run.index, run.rows
+    n_rec, metric_on, z_fine, q, met = run.n_rec, run.metric_on, run.z_fine, run.q, run.met
+    low, high, limit_tolerance = run.low, run.high, run.limit_tolerance
     names = sorted({part.signal for part in parts if part.signal is not None})
-    rec_x = np.empty((rows.size, n_rec, n_states))
-    rec_u = np.empty((rows.size, n_rec, 4))
-    rec_cmd = np.empty((rows.size, n_rec))
+    rec_x, rec_u, rec_cmd = run.empty_records(n_states)
     rec_sig = np.empty((rows.size if names else 0, n_rec))
-    if metric_setup is None:
-        metric_on = False
-        z_fine = np.zeros(1)
-        q = np.zeros(N_PARAMETER_SLOTS)
-        met = np.zeros((1, N_METRIC_SLOTS))
-    else:
-        metric_on = True
-        z_fine, q = metric_setup
-        met = np.zeros((n, N_METRIC_SLOTS))
-    low, high = limits if limits is not None else (-math.inf, math.inf)
-    limit_tolerance = 1e-9 * max(1.0, abs(high) if math.isfinite(high) else 1.0)
     refs = np.ascontiguousarray(references, dtype=float)
 
     # Segments of plant steps: one noise block of controller samples each (the noise of a
@@ -709,12 +691,7 @@ def run_uncertain(
             mine = kept_owner == name
             store[mine] = rec_sig[mine]
             signals[name] = store
-    from quadanalysis.compiled import _engine_result
-
-    return _engine_result(
-        single, rec_x, rec_u, rec_cmd, diverged, divergence_time, acc, signals,
-        met if metric_on else None,
-    )  # fmt: skip
+    return run.result(signals)
 
 
 def _run_held(
@@ -726,15 +703,12 @@ def _run_held(
     held-law code: the law's output in ``law_state[:, 0]``), as
     :func:`quadanalysis.compiled.run_hover_held` does on the nominal hover plant. The
     wrappers run in Python inside the law, as in the pure-Python engine."""
-    from quadanalysis.compiled import HeldRun, run_held
+    from quadanalysis.compiled import KernelRun, run_held
     from quadanalysis.compiled.hover import LAW_HELD
 
     n_states = plant.n_states
-    run = HeldRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, n_states)
-    rec_x = np.empty((run.rows.size, run.n_rec, n_states))
-    rec_u = np.empty((run.rows.size, run.n_rec, 4))
-    rec_cmd = np.empty((run.rows.size, run.n_rec))
-    run.records = (rec_x, rec_u, rec_cmd)
+    run = KernelRun(n, single, n_steps, rec_ratio, record_rows, metric_setup, limits, n_states)
+    rec_x, rec_u, rec_cmd = run.empty_records(n_states)
     x = np.zeros((n, 3))
     x[:, :n_states] = np.broadcast_to(x0, (n, n_states))
     refs = np.ascontiguousarray(references, dtype=float)
