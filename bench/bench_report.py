@@ -88,8 +88,8 @@ import json, sys, time
 start = time.perf_counter()
 import quadanalysis.report
 imported = time.perf_counter()
-from quadanalysis.report_pdf import render_pdf
-import weasyprint
+from quadanalysis.report_pdf import _import_weasyprint, render_pdf
+_import_weasyprint()
 pdf_imported = time.perf_counter()
 html = open(sys.argv[1], encoding="utf-8").read()
 began = time.perf_counter()

@@ -20,11 +20,13 @@ import functools
 import io
 import os
 import re
+import sys
 import zlib
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
+from quadanalysis.library_lookup import libraries_from_the_loader_cache
 from quadanalysis.provenance import source_date_epoch
 
 __all__ = [
@@ -67,6 +69,17 @@ class StaleLayout(Exception):
 
 
 def _import_weasyprint() -> Any:
+    if "weasyprint" not in sys.modules:
+        # its libraries looked up in the loader's cache alone: 0.6 s less than the standard
+        # lookup's compiler and linker probes; the standard lookup where that fails
+        try:
+            with libraries_from_the_loader_cache():
+                import weasyprint  # noqa: F401
+        except (ImportError, OSError):
+            for name in [
+                m for m in sys.modules if m == "weasyprint" or m.startswith("weasyprint.")
+            ]:
+                del sys.modules[name]
     try:
         import weasyprint
     except (ImportError, OSError) as error:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import base64
 import concurrent.futures
+import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -142,3 +144,43 @@ def test_a_placeholder_is_a_white_rgb_png_of_its_size_naming_its_figure(width, h
     assert np.asarray(image).min() == 255
     # what the PDF would embed of it as it is (the pixel data of an 8-bit RGB PNG)
     assert png_pixel_data(data) is not None
+
+
+_IMPORT_SCRIPT = """
+import contextlib, ctypes.util, subprocess, sys
+started = []
+original = subprocess.Popen.__init__
+def counting(self, *args, **kwargs):
+    started.append(args[0] if args else kwargs.get("args"))
+    original(self, *args, **kwargs)
+subprocess.Popen.__init__ = counting
+import quadanalysis.report_pdf as report_pdf
+if sys.argv[1] == "fast-path-fails":
+    @contextlib.contextmanager
+    def failing():
+        sys.modules["weasyprint"] = None  # its import fails, as a library not found would
+        yield True
+    report_pdf.libraries_from_the_loader_cache = failing
+standard = ctypes.util.find_library
+weasyprint = report_pdf._import_weasyprint()
+assert weasyprint.HTML(string="<p>x</p>").render().pages
+assert ctypes.util.find_library is standard
+print(len(started))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the loader cache is Linux's")
+@pytest.mark.parametrize("case", ["cache", "fast-path-fails"])
+def test_weasyprint_loads_its_libraries_from_the_loader_cache_or_else_the_standard_way(case):
+    done = subprocess.run(
+        [sys.executable, "-c", _IMPORT_SCRIPT, case], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    started = int(done.stdout.split()[-1])
+    if case == "cache":
+        # one reading of the cache; the standard lookup runs gcc and ld for every name the
+        # cache lacks (68 processes here)
+        assert started <= 1
+    else:
+        # imported again the standard way (with its probes) after the fast way failed
+        assert started > 1
