@@ -8,7 +8,10 @@ scenario runs), so it starts the pool here, in a thread, and goes on.
 
 Should no worker process start (the start function returns None or raises), the pool runs
 its tasks in the calling process instead, as a report without workers does: one queued
-meanwhile when its result is asked for, one submitted later at once. The results are the same
+meanwhile when its result is asked for, one submitted later at once. A task whose result is
+asked for while the workers are still starting runs in the calling process too, at once: the
+caller would otherwise wait for the start and then for a worker (the report asks for its
+stability evidence about a second before its workers are up). The results are the same
 either way; only where they are computed differs.
 
 A start still under way when the caller gives up (an interrupt: :meth:`StartingPool.abandon_start`,
@@ -157,9 +160,20 @@ class StartingPool(concurrent.futures.Executor):
         source.add_done_callback(lambda done: _settle(target, done))
 
     def _run_here_if_no_workers(self, target: concurrent.futures.Future) -> None:
-        self._started.wait()
+        """Before ``target``'s result is waited for: run its task here if no worker will, or
+        if none has it yet (the start still under way): the caller would only wait, for the
+        start and then for a worker to compute what it can compute itself meanwhile."""
         with self._lock:
-            task = self._here.pop(id(target), None)
+            task = None
+            if not self._started.is_set():
+                for index, queued in enumerate(self._queued):
+                    if queued[0] is target:
+                        task = self._queued.pop(index)
+                        break
+        if task is None:
+            self._started.wait()
+            with self._lock:
+                task = self._here.pop(id(target), None)
         if task is not None:
             _run(*task)
 

@@ -57,6 +57,7 @@ def test_tasks_queued_during_the_start_run_on_the_workers_in_order():
         time.sleep(0.2)
         assert not pool.started and not any(f.done() for f in futures)
         gate.open.set()
+        assert pool.pool is gate.pools[0]  # the start has handed the queue over
         results = [f.result(timeout=120) for f in futures]
         later = pool.submit(_where, 5).result(timeout=120)
         with pytest.raises(ValueError, match="failed on purpose"):
@@ -210,9 +211,40 @@ def test_abandoning_a_finished_start_changes_nothing():
     calls: list[int] = []
     pool = StartingPool(gate, lambda: calls.append(1))
     try:
+        assert pool.pool is gate.pools[0]  # waits for the start
         assert pool.submit(_where, 1).result(timeout=120)[1] != os.getpid()
         pool.abandon_start()
         assert calls == [] and pool.pool is gate.pools[0]
         assert pool.submit(_where, 2).result(timeout=120)[0] == 2  # still working
     finally:
         pool.shutdown(wait=True)
+
+
+def _logged(path: str, tag: int) -> tuple[int, int, int]:
+    """:func:`_where`, and a line in the file at ``path`` for every run."""
+    with open(path, "a", encoding="utf-8") as log:
+        log.write(f"{tag} {os.getpid()}\n")
+    return _where(tag)
+
+
+def test_a_task_asked_for_while_the_workers_start_runs_here_and_the_rest_go_to_them(tmp_path):
+    gate = _Gate()
+    pool = StartingPool(gate)
+    log = str(tmp_path / "runs.log")
+    try:
+        first, second, third = (pool.submit(_logged, log, tag) for tag in range(3))
+        failing = pool.submit(_fail)
+        tag, pid, _ = second.result(timeout=5)  # the start is still waiting at the gate
+        assert (tag, pid) == (1, os.getpid()) and not pool.started
+        with pytest.raises(ValueError, match="failed on purpose"):
+            failing.result(timeout=5)  # its error, raised here as a worker's would be
+        gate.open.set()
+        assert pool.pool is gate.pools[0]
+        results = [first.result(timeout=120), third.result(timeout=120)]
+    finally:
+        pool.shutdown(wait=True)
+    assert [tag for tag, _, _ in results] == [0, 2]
+    assert {pid for _, pid, _ in results} == set(gate.workers[0])
+    runs = sorted(tuple(map(int, line.split())) for line in open(log, encoding="utf-8"))
+    assert [tag for tag, _ in runs] == [0, 1, 2]  # each run once: the one run here was not
+    assert dict(runs)[1] == os.getpid()  # handed to the worker as well
