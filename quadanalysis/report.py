@@ -333,14 +333,23 @@ class _FigureRendering:
         #: Figures whose PNG was rendered here, their SVG not yet sent to the workers.
         self.svg_later: list[tuple[str, Any]] = []
 
-    def draw(self, planned_figures: Iterable[Any], *, here: bool = False) -> None:
+    def draw(
+        self,
+        planned_figures: Iterable[Any],
+        *,
+        here: bool = False,
+        until: Callable[[], bool] | None = None,
+    ) -> None:
         """Draw ``planned_figures`` (skipping those already drawn) and render them: on the
         workers (built there from their recipe where the plan declares the figure's size), or
         if ``here`` their PNG in this process (while the workers are busy elsewhere) and their
-        SVG on the workers later (:meth:`send_svgs`)."""
+        SVG on the workers later (:meth:`send_svgs`). With ``until``, stop before the next
+        figure once it returns True (the rest are drawn by a later call)."""
         for planned in planned_figures:
             if planned.key in self.entries:
                 continue
+            if until is not None and until():
+                return
             entry = {"label": planned.label, "caption": planned.caption, "status": "ok",
                      "error": None, "notes": list(planned.notes), "files": {}}  # fmt: skip
             self.entries[planned.key] = entry
@@ -697,6 +706,9 @@ def collect_pending(
             progress,
             executor=tracked,
             before_robustness=lambda partial: rendering.draw(plan_figures(partial), here=True),
+            before_stability=lambda partial, ready: rendering.draw(
+                plan_figures(partial), here=True, until=ready
+            ),
         )
         _call(progress, "figures")
         planned = plan_figures(study)

@@ -573,6 +573,37 @@ def _summary(data: dict[str, Any], sections: dict[str, dict[str, Any]]) -> dict[
 
 
 # --------------------------------------------------------------------------- the study
+def _partial_study(
+    settings: Settings,
+    origin: Any,
+    parameters: Any,
+    table1: Any,
+    comparison: Any,
+    open_loop: Any,
+    runs: dict[str, dict[str, ScenarioRun]],
+    sections: dict[str, dict[str, Any]],
+    include_robustness: bool,
+    limited: Any,
+) -> Study:
+    """The study as far as the runs: no stability evidence, robustness or claims yet."""
+    return Study(
+        settings=settings,
+        provenance=origin,
+        parameters=parameters,
+        table1=table1,
+        table1_comparison=comparison,
+        open_loop=open_loop,
+        runs=runs,
+        stability=None,
+        stability_data=None,
+        robustness=None,
+        claims=None,
+        sections=sections,
+        include_robustness=include_robustness,
+        limited=limited,
+    )
+
+
 def run_study(
     settings: Settings,
     progress: Progress = None,
@@ -580,6 +611,7 @@ def run_study(
     executor: Executor | None = None,
     runner: Runner | None = None,
     before_robustness: Callable[[Study], Any] | None = None,
+    before_stability: Callable[[Study, Callable[[], bool]], Any] | None = None,
 ) -> Study:
     """Compute everything the report shows, once.
 
@@ -597,6 +629,11 @@ def run_study(
     before_robustness : callable(Study), optional
         Called with the study so far (no robustness, no claims) before waiting for the
         robustness campaign, so that a caller can render what is ready meanwhile.
+    before_stability : callable(Study, callable() -> bool), optional
+        Called with the study so far (the runs, no stability evidence) while the stability
+        evidence is still being computed on ``executor``, and a function that tells whether
+        it is done: a caller renders what is ready meanwhile, until it is (the report's
+        workers start about a second after its main process needs the evidence).
 
     Returns
     -------
@@ -689,6 +726,13 @@ def run_study(
     }
 
     say("stability evidence")
+    if before_stability is not None and stability_pending is not None:
+        if not stability_pending.done():
+            before_stability(
+                _partial_study(settings, origin, parameters, table1, comparison, open_loop,
+                               runs, sections, include_robustness, limited),
+                stability_pending.done,
+            )  # fmt: skip
 
     def analyse() -> tuple[StabilityEvidence, dict[str, Any]]:
         evidence = (
@@ -701,21 +745,13 @@ def run_study(
     evidence, stability_data = part("stability", analyse, (None, None))
 
     study = Study(
-        settings=settings,
-        provenance=origin,
-        parameters=parameters,
-        table1=table1,
-        table1_comparison=comparison,
-        open_loop=open_loop,
-        runs=runs,
-        stability=evidence,
-        stability_data=stability_data,
-        robustness=None,
-        claims=None,
-        sections=sections,
-        include_robustness=include_robustness,
-        limited=limited,
-    )
+        **{
+            **_partial_study(settings, origin, parameters, table1, comparison, open_loop,
+                             runs, sections, include_robustness, limited).__dict__,
+            "stability": evidence,
+            "stability_data": stability_data,
+        }
+    )  # fmt: skip
     if before_robustness is not None:
         before_robustness(study)
 

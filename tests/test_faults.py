@@ -208,8 +208,9 @@ STAND_IN = textwrap.dedent(
         from quadanalysis import report
         return report.Collected.done(results, figures)
 
-    def busy_study(config, progress=None, *, executor=None, before_robustness=None):
+    def busy_study(config, progress=None, *, executor=None, **hooks):
         futures = [executor.submit(time.sleep, 120) for _ in range(2)]
+        executor.pool.pool  # the workers are up (asked for before, a task runs here)
         print("stand-in: workers busy", file=sys.stderr, flush=True)
         for future in futures:
             future.result()

@@ -385,6 +385,29 @@ def test_a_recipe_goes_to_a_worker_whole_its_size_from_its_declaration():
     )
 
 
+def test_drawing_until_a_condition_stops_before_the_next_figure_and_a_later_call_goes_on():
+    from quadanalysis.report import _FigureRendering
+
+    keys = ["a", "b", "c", "d"]
+    alone = _FigureRendering(None)
+    alone.draw([_recipe_planned(k) for k in keys])
+    expected = alone.finish(keys)
+
+    rendering = _FigureRendering(None)
+    asked = []
+
+    def done() -> bool:
+        asked.append(len(rendering.entries))
+        return len(asked) > 2
+
+    rendering.draw([_recipe_planned(k) for k in keys], until=done)
+    assert list(rendering.entries) == ["a", "b"]  # asked before each: a, b drawn, then done
+    rendering.draw([_recipe_planned(k) for k in keys], until=lambda: False)
+    assert list(rendering.entries) == keys
+    entries, images = rendering.finish(keys)
+    assert entries == expected[0] and images == expected[1]
+
+
 def test_a_recipe_failing_on_a_worker_fails_its_figure_alone():
     """A recipe that raises where it is built, on a worker process: that figure is FAILED with
     the error and where it was raised there, no file; the others render as here."""

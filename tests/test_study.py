@@ -229,3 +229,45 @@ def test_a_stability_evidence_failing_on_a_worker_is_a_failed_section(monkeypatc
     assert study.sections["stability"]["status"] == "failed"
     assert "ZeroDivisionError" in study.sections["stability"]["error"]
     assert study.stability is None
+
+
+class _Later(concurrent.futures.Future):
+    """A worker's future not done until its result is asked for (computed then, here)."""
+
+    def __init__(self, call) -> None:
+        super().__init__()
+        self._call = call
+
+    def result(self, timeout=None):
+        if not self.done():
+            self.set_result(self._call())
+        return super().result(timeout)
+
+
+class _LateStability(_Recording):
+    """:class:`_Recording`, its stability evidence still being computed when asked about."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        if fn.__name__ != "stability_job":
+            return super().submit(fn, *args, **kwargs)
+        self.submitted.append(fn.__name__)
+        return _Later(lambda: fn(*args, **kwargs))
+
+
+def test_before_stability_gets_the_runs_while_the_evidence_is_computed_elsewhere(counted_study):
+    settings = parse_settings(NO_ROBUSTNESS)
+    seen = []
+
+    def hook(partial, ready):
+        seen.append((partial.stability, sorted(partial.runs), partial.open_loop is not None,
+                     ready()))  # fmt: skip
+
+    with _LateStability() as pool:
+        study = run_study(settings, executor=pool, before_stability=hook)
+    assert seen == [(None, sorted(RUN_SCENARIOS), True, False)]
+    assert dumps_strict(study.stability_data) == dumps_strict(counted_study["study"].stability_data)
+    # evidence already done (or computed here): nothing to fill the wait with
+    with _Recording() as pool:
+        run_study(settings, executor=pool, before_stability=hook)
+    run_study(settings, before_stability=hook)
+    assert len(seen) == 1
