@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import control
 import numpy as np
@@ -137,7 +138,9 @@ def test_riccati_doubling_gives_up_without_a_stabilizing_solution():
     # an unstable mode that the input cannot reach: no stabilizing solution exists
     A = np.diag([2.0, 0.5])
     B = np.array([[0.0], [1.0]])
-    assert riccati_doubling(A, B, np.eye(2), np.eye(1)) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the overflow is the answer, not a warning
+        assert riccati_doubling(A, B, np.eye(2), np.eye(1)) is None
 
 
 def test_default_gain_and_poles_are_the_documented_ones() -> None:

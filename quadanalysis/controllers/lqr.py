@@ -272,22 +272,25 @@ def riccati_doubling(
     g = B @ np.linalg.solve(R, B.T)
     h = np.array(Q, dtype=float)
     g, h = 0.5 * (g + g.T), 0.5 * (h + h.T)
-    for _ in range(max_iterations):
-        w = identity + g @ h
-        w_a = np.linalg.solve(w, a)
-        w_g = np.linalg.solve(w, g)
-        h_next = h + a.T @ h @ w_a
-        g = g + a @ w_g @ a.T
-        a = a @ w_a
-        g, h_next = 0.5 * (g + g.T), 0.5 * (h_next + h_next.T)
-        done = np.max(np.abs(h_next - h)) <= 1e-15 * np.max(np.abs(h_next))
-        h = h_next
-        if not np.all(np.isfinite(h)):
+    # without a stabilizing solution the iterates overflow: that is checked (None, and the
+    # caller's other solver), not a warning for whoever designs the controller
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(max_iterations):
+            w = identity + g @ h
+            w_a = np.linalg.solve(w, a)
+            w_g = np.linalg.solve(w, g)
+            h_next = h + a.T @ h @ w_a
+            g = g + a @ w_g @ a.T
+            a = a @ w_a
+            g, h_next = 0.5 * (g + g.T), 0.5 * (h_next + h_next.T)
+            done = np.max(np.abs(h_next - h)) <= 1e-15 * np.max(np.abs(h_next))
+            h = h_next
+            if not np.all(np.isfinite(h)):
+                return None
+            if done:
+                break
+        else:
             return None
-        if done:
-            break
-    else:
-        return None
     gain_part = A.T @ h @ B
     residual = A.T @ h @ A - h - gain_part @ np.linalg.solve(R + B.T @ h @ B, gain_part.T) + Q
     scale = max(np.max(np.abs(h)), np.max(np.abs(Q)), 1e-300)
