@@ -24,6 +24,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from quadanalysis.compiled.cache_guard import drop_stale
 from quadanalysis.compiled.hover import _metric_sample, _nan_records
 from quadanalysis.compiled.online import N_METRIC_SLOTS, N_PARAMETER_SLOTS, Q_TAIL_START
 
@@ -607,3 +608,7 @@ def _warm_arguments() -> tuple:
 def warm_up() -> None:
     """Compile (or load from the cache) the serial kernel; the threaded one on first use."""
     full_runs(*_warm_arguments())
+
+
+# numba does not see a change in the other modules a kernel is compiled from (cache_guard)
+drop_stale(__name__, globals())

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from quadanalysis.compiled.cache_guard import drop_stale
 from quadanalysis.compiled.online import (
     M_AT_LIMIT,
     M_BEST_X,
@@ -1564,3 +1565,7 @@ def warm_up() -> None:
     hover_single(setup, refs, np.zeros(16))
     # Same argument types; compile() loads it without running it (numba starts its threads).
     hover_runs_parallel.compile(hover_runs.signatures[0])
+
+
+# numba does not see a change in the other modules a kernel is compiled from (cache_guard)
+drop_stale(__name__, globals())

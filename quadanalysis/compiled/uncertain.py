@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
+from quadanalysis.compiled.cache_guard import drop_stale
 from quadanalysis.compiled.hover import (
     _JIT,
     N_LAW_PARAMETERS,
@@ -736,3 +737,7 @@ def _run_held(
         run, controller, x, n_steps, plant_step, ctrl_ratio, record_step, refs, bound,
         progress, advance,
     )  # fmt: skip
+
+
+# numba does not see a change in the other modules a kernel is compiled from (cache_guard)
+drop_stale(__name__, globals())
