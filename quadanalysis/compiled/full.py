@@ -25,13 +25,12 @@ import numpy as np
 from numba import njit, prange
 
 from quadanalysis.compiled.cache_guard import drop_stale
-from quadanalysis.compiled.hover import _metric_sample, _nan_records
+from quadanalysis.compiled.hover import _metric_sample, _nan_records, _pid_law
 from quadanalysis.compiled.online import N_METRIC_SLOTS, N_PARAMETER_SLOTS, Q_TAIL_START
 
 # Law codes, as in quadanalysis.compiled.hover (HELD: U1 given by Python in law_state[i, 0]).
 LAW_CONSTANT, LAW_PID, LAW_SMC, LAW_HELD = 0, 1, 2, 3
-# PID parameter slots (as compiled.law_spec).
-P_KP, P_KI, P_KD, P_DT, P_HOVER, P_FILTER, P_TF, P_AW, P_AW_LOW, P_AW_HIGH, P_TT = range(11)
+# The PID's parameter slots are hover.py's (compiled.law_spec's): its law is hover._pid_law.
 # SMC parameter slots (compiled.law_spec's, then the tilt guard's lower bound on cos φ cos θ).
 S_KA, S_KB, S_C, S_SWITCH, S_PHI, S_M, S_G, S_MIN_TILT = range(8)
 N_LAW_PARAMETERS = 11
@@ -122,34 +121,7 @@ def _law(code, lp, s0, s1, s2, z, z_dot, phi, theta, z_d, z_d_dot, z_d_ddot):
     """(U1 commanded, recorded signal, new law state s0..s2) of one sample (hover._law, with
     the SMC's division by cos φ cos θ)."""
     if code == LAW_PID:
-        error = z - z_d
-        error_rate = z_dot - z_d_dot
-        dt = lp[P_DT]
-        if lp[P_FILTER] != 0.0:
-            if s2 == 0.0:
-                s1 = error_rate
-                s2 = 1.0
-            weight = dt / (lp[P_TF] + dt)
-            s1 = s1 + weight * (error_rate - s1)
-            error_rate = s1
-        integral = s0 + lp[P_KI] * dt * error
-        hover = lp[P_HOVER]
-        thrust = hover + lp[P_KP] * error + lp[P_KD] * error_rate + integral
-        mode = lp[P_AW]
-        if mode != 0.0:
-            low = lp[P_AW_LOW]
-            high = lp[P_AW_HIGH]
-            if mode == 1.0:
-                if (thrust > high and error > 0) or (thrust < low and error < 0):
-                    integral = s0
-                thrust = hover + lp[P_KP] * error + lp[P_KD] * error_rate + integral
-            else:
-                saturated = thrust
-                if saturated < low:
-                    saturated = low
-                if saturated > high:
-                    saturated = high
-                integral = integral + dt * (saturated - thrust) / lp[P_TT]
+        thrust, integral, s1, s2 = _pid_law(lp, s0, s1, s2, z - z_d, z_dot - z_d_dot)
         return thrust, integral, integral, s1, s2
     if code == LAW_SMC:
         error = z - z_d

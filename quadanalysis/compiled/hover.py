@@ -103,6 +103,42 @@ def _tanh_of_ratio(s, two_over_phi):
 
 
 @njit(inline="always", **_JIT)
+def _pid_law(par, s0, s1, s2, error, error_rate):
+    """The PID's (U1 commanded, new integral s0, filtered ė s1, primed flag s2) of one sample,
+    for the error e = z - z_d and its rate (both plants' kernels: one law code).
+
+    s0: integral term (N); s1: filtered ė (m/s); s2: 1 once the filter is primed.
+    """
+    dt = par[P_DT]
+    if par[P_FILTER] != 0.0:
+        if s2 == 0.0:
+            s1 = error_rate
+            s2 = 1.0
+        weight = dt / (par[P_TF] + dt)
+        s1 = s1 + weight * (error_rate - s1)
+        error_rate = s1
+    integral = s0 + par[P_KI] * dt * error
+    hover = par[P_HOVER]
+    thrust = hover + par[P_KP] * error + par[P_KD] * error_rate + integral
+    mode = par[P_AW]
+    if mode != 0.0:
+        low = par[P_AW_LOW]
+        high = par[P_AW_HIGH]
+        if mode == 1.0:
+            if (thrust > high and error > 0) or (thrust < low and error < 0):
+                integral = s0
+            thrust = hover + par[P_KP] * error + par[P_KD] * error_rate + integral
+        else:
+            saturated = thrust
+            if saturated < low:
+                saturated = low
+            if saturated > high:
+                saturated = high
+            integral = integral + dt * (saturated - thrust) / par[P_TT]
+    return thrust, integral, s1, s2
+
+
+@njit(inline="always", **_JIT)
 def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
     """(U1 commanded, recorded signal, new law state s0..s2) of one sample.
 
@@ -110,35 +146,7 @@ def _law(code, par, s0, s1, s2, z, z_dot, z_d, z_d_dot, z_d_ddot):
     store and reload every step tripled the cost of a step.
     """
     if code == LAW_PID:
-        # s0: integral term (N); s1: filtered ė (m/s); s2: 1 once the filter is primed.
-        error = z - z_d
-        error_rate = z_dot - z_d_dot
-        dt = par[P_DT]
-        if par[P_FILTER] != 0.0:
-            if s2 == 0.0:
-                s1 = error_rate
-                s2 = 1.0
-            weight = dt / (par[P_TF] + dt)
-            s1 = s1 + weight * (error_rate - s1)
-            error_rate = s1
-        integral = s0 + par[P_KI] * dt * error
-        hover = par[P_HOVER]
-        thrust = hover + par[P_KP] * error + par[P_KD] * error_rate + integral
-        mode = par[P_AW]
-        if mode != 0.0:
-            low = par[P_AW_LOW]
-            high = par[P_AW_HIGH]
-            if mode == 1.0:
-                if (thrust > high and error > 0) or (thrust < low and error < 0):
-                    integral = s0
-                thrust = hover + par[P_KP] * error + par[P_KD] * error_rate + integral
-            else:
-                saturated = thrust
-                if saturated < low:
-                    saturated = low
-                if saturated > high:
-                    saturated = high
-                integral = integral + dt * (saturated - thrust) / par[P_TT]
+        thrust, integral, s1, s2 = _pid_law(par, s0, s1, s2, z - z_d, z_dot - z_d_dot)
         return thrust, integral, integral, s1, s2
     if code == LAW_SMC:
         error = z - z_d
