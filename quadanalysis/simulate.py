@@ -25,7 +25,6 @@ import itertools
 import json
 import math
 import os
-import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,6 +35,7 @@ import numpy as np
 
 from quadanalysis import compiled
 from quadanalysis import model as _model
+from quadanalysis.atomic_files import write_bytes_atomically
 from quadanalysis.budget import guard_simulation
 from quadanalysis.compiled import online
 from quadanalysis.controllers.base import AltitudeController
@@ -399,7 +399,7 @@ class SimulationResult:
         into place). Columns: t, z, z_dot, altitude, z_ref, z_ref_dot, z_ref_ddot, U1,
         U1_commanded, then the other states and controller signals."""
         path = Path(path)
-        _atomic_write_text(path, self.csv_text())
+        write_bytes_atomically(path, self.csv_text().encode("utf-8"), make_parent=True)
         return path
 
     def csv_text(self) -> str:
@@ -468,18 +468,6 @@ def _jsonable(value: Any) -> Any:
         value = float(value)
         return value if math.isfinite(value) else None
     return value
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8", newline="\n") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def dumps_strict(data: Any) -> str:

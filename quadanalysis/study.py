@@ -20,7 +20,7 @@ import math
 import traceback
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -573,37 +573,6 @@ def _summary(data: dict[str, Any], sections: dict[str, dict[str, Any]]) -> dict[
 
 
 # --------------------------------------------------------------------------- the study
-def _partial_study(
-    settings: Settings,
-    origin: Any,
-    parameters: Any,
-    table1: Any,
-    comparison: Any,
-    open_loop: Any,
-    runs: dict[str, dict[str, ScenarioRun]],
-    sections: dict[str, dict[str, Any]],
-    include_robustness: bool,
-    limited: Any,
-) -> Study:
-    """The study as far as the runs: no stability evidence, robustness or claims yet."""
-    return Study(
-        settings=settings,
-        provenance=origin,
-        parameters=parameters,
-        table1=table1,
-        table1_comparison=comparison,
-        open_loop=open_loop,
-        runs=runs,
-        stability=None,
-        stability_data=None,
-        robustness=None,
-        claims=None,
-        sections=sections,
-        include_robustness=include_robustness,
-        limited=limited,
-    )
-
-
 def run_study(
     settings: Settings,
     progress: Progress = None,
@@ -726,13 +695,26 @@ def run_study(
     }
 
     say("stability evidence")
+    # the study as far as the runs: no stability evidence, robustness or claims yet
+    study = Study(
+        settings=settings,
+        provenance=origin,
+        parameters=parameters,
+        table1=table1,
+        table1_comparison=comparison,
+        open_loop=open_loop,
+        runs=runs,
+        stability=None,
+        stability_data=None,
+        robustness=None,
+        claims=None,
+        sections=sections,
+        include_robustness=include_robustness,
+        limited=limited,
+    )
     if before_stability is not None and stability_pending is not None:
         if not stability_pending.done():
-            before_stability(
-                _partial_study(settings, origin, parameters, table1, comparison, open_loop,
-                               runs, sections, include_robustness, limited),
-                stability_pending.done,
-            )  # fmt: skip
+            before_stability(study, stability_pending.done)
 
     def analyse() -> tuple[StabilityEvidence, dict[str, Any]]:
         evidence = (
@@ -744,14 +726,7 @@ def run_study(
 
     evidence, stability_data = part("stability", analyse, (None, None))
 
-    study = Study(
-        **{
-            **_partial_study(settings, origin, parameters, table1, comparison, open_loop,
-                             runs, sections, include_robustness, limited).__dict__,
-            "stability": evidence,
-            "stability_data": stability_data,
-        }
-    )  # fmt: skip
+    study = replace(study, stability=evidence, stability_data=stability_data)
     if before_robustness is not None:
         before_robustness(study)
 

@@ -20,10 +20,11 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
+
+from quadanalysis.atomic_files import write_bytes_atomically
 
 __all__ = ["SOURCES", "digest_of", "drop_stale", "sources_digest"]
 
@@ -74,20 +75,6 @@ def _cached_functions(module_name: str, namespace: Mapping[str, Any]) -> list[An
     return found
 
 
-def _write_atomically(path: Path, text: str) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="ascii") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        try:
-            os.unlink(temporary)
-        except OSError:
-            pass
-        raise
-
-
 def drop_stale(module_name: str, namespace: Mapping[str, Any], digest: str | None = None) -> int:
     """Empty the disk cache of ``module_name``'s numba functions if it was compiled from other
     sources than today's.
@@ -127,8 +114,7 @@ def drop_stale(module_name: str, namespace: Mapping[str, Any], digest: str | Non
         except OSError:  # a cache directory numba cannot write either: nothing to keep
             pass
     try:
-        record.parent.mkdir(parents=True, exist_ok=True)
-        _write_atomically(record, digest)
+        write_bytes_atomically(record, digest.encode("ascii"), make_parent=True)
     except OSError:
         pass
     return flushed

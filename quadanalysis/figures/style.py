@@ -27,7 +27,6 @@ from __future__ import annotations
 import io
 import os
 import pickle
-import tempfile
 import threading
 import weakref
 from collections.abc import Callable, Iterator, Mapping
@@ -44,6 +43,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 from matplotlib.transforms import Affine2D, TransformNode
+
+from quadanalysis.atomic_files import write_bytes_atomically
 
 __all__ = [
     "FIGURE_WIDTH",
@@ -879,18 +880,6 @@ def figure_bytes(fig: Figure) -> dict[str, bytes]:
     return {"svg": svg, "png": png}
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 def save_figure(fig: Figure, directory: str | os.PathLike, stem: str) -> dict[str, Any]:
     """Write ``fig`` as ``directory/stem.svg`` and ``directory/stem.png``.
 
@@ -923,7 +912,7 @@ def save_figure(fig: Figure, directory: str | os.PathLike, stem: str) -> dict[st
     paths = {}
     for kind in ("svg", "png"):
         path = directory / f"{stem}.{kind}"
-        _atomic_write_bytes(path, data[kind])
+        write_bytes_atomically(path, data[kind], make_parent=True)
         paths[kind] = path
     return {
         "svg": paths["svg"],

@@ -21,7 +21,6 @@ columns one at a time, in draw order, over the finished chunks.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from quadanalysis.atomic_files import write_atomically
 from quadanalysis.robustness.chunks import CampaignPlan, ChunkResult
 
 __all__ = [
@@ -101,25 +101,11 @@ def _compact(result: ChunkResult) -> ChunkResult:
     return ChunkResult(result.index, result.start, result.stop, dict(result.columns))
 
 
-def _write_atomic(path: Path, write: Any) -> None:
-    """``write(stream)`` into a temporary file beside ``path``, synced, then renamed onto it."""
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 def _write_json(path: Path, data: Any) -> None:
     # key order kept: a resumed part must read back exactly as it was computed (the verdict
     # lists its comparisons in the order of the sweeps)
     text = json.dumps(data, indent=1, allow_nan=False)
-    _write_atomic(path, lambda stream: stream.write(text.encode("utf-8")))
+    write_atomically(path, lambda stream: stream.write(text.encode("utf-8")), sync=True)
 
 
 def _manifest(plan: CampaignPlan) -> dict[str, Any]:
@@ -239,7 +225,7 @@ class CheckpointStore(MemoryStore):
         path = self._chunk_path(result.index)
         arrays = {"_range": np.array([result.start, result.stop], dtype=np.int64)}
         arrays.update(result.columns)
-        _write_atomic(path, lambda stream: np.savez(stream, **arrays))
+        write_atomically(path, lambda stream: np.savez(stream, **arrays), sync=True)
         self._done[result.index] = path
 
     def put_part(self, name: str, data: Any) -> None:
