@@ -53,6 +53,8 @@ def base_style(revision: str) -> ModuleType:
     ).stdout
     spec = importlib.util.spec_from_loader("base_style", loader=None)
     module = importlib.util.module_from_spec(spec)
+    # registered first: its dataclasses look their module up in sys.modules as they are made
+    sys.modules[spec.name] = module
     exec(compile(source, f"{revision}:{STYLE_PATH}", "exec"), module.__dict__)
     return module
 

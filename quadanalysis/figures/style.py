@@ -45,6 +45,8 @@ from matplotlib.text import Text
 from matplotlib.transforms import Affine2D, TransformNode
 
 from quadanalysis.atomic_files import write_bytes_atomically
+from quadanalysis.figures import glyph_memo
+from quadanalysis.figures.png_file import rgb_png
 
 __all__ = [
     "FIGURE_WIDTH",
@@ -71,8 +73,10 @@ __all__ = [
 
 #: Resolution of the PNG copies (dots per inch).
 PNG_DPI = 150
-#: zlib level of the PNG copies (1: fast).
-PNG_COMPRESSION = 1
+#: zlib level of the PNG copies: 3 on unfiltered rows (quadanalysis.figures.png_file) took as
+#: long as 1 and 2 on the report's figures (0.16-0.18 s for the 29) and made them 7 % smaller;
+#: 4 took 2.4 times as long for 8 % less.
+PNG_COMPRESSION = 3
 
 #: Width of every figure, in: the report prints each at the full width of the page's text
 #: (A4 less 15 mm margins: 180 mm, 7.09 in), so text keeps its size in print.
@@ -466,6 +470,9 @@ def _remembering_layout(original: Callable[..., Any]) -> Callable[..., Any]:
 _metrics_results: dict[tuple, tuple[float, float, float]] = {}
 _metrics_rc: tuple = ()
 _metrics_original: Callable[..., Any] | None = None
+#: ``TextToPath.get_glyphs_with_font`` as it was before the first :func:`_text_layout_memo`
+#: block (its layouts kept by :mod:`quadanalysis.figures.glyph_memo` meanwhile).
+_glyphs_original: Callable[..., Any] | None = None
 #: Beyond this many entries the kept metrics are dropped (a long session of other figures).
 _METRICS_KEPT = 50_000
 
@@ -548,10 +555,12 @@ def _text_layout_memo() -> Iterator[None]:
     The class's method is replaced (texts are created during a draw: new tick labels), by the
     first of blocks that nest or overlap across threads, and restored, the results dropped, by
     the last. Text metrics are shared across figures meanwhile (:func:`_shared_metrics`) and
-    kept for the next block, unless the text rcParams have changed since.
+    kept for the next block, unless the text rcParams have changed since; so are the glyph
+    layouts of the texts the SVGs write as paths (:mod:`quadanalysis.figures.glyph_memo`).
     """
-    global _layout_users, _layout_original, _metrics_original, _metrics_rc
+    global _layout_users, _layout_original, _metrics_original, _metrics_rc, _glyphs_original
     import matplotlib.text as text_module
+    from matplotlib.textpath import TextToPath
 
     with _layout_lock:
         active = _layout_users > 0 or _text_layout_available()
@@ -562,7 +571,11 @@ def _text_layout_memo() -> Iterator[None]:
                 rc = _text_rc()
                 if rc != _metrics_rc:  # measured under other text settings: measure again
                     _metrics_results.clear()
+                    glyph_memo.clear()
                     _metrics_rc = rc
+                if glyph_memo.available():
+                    _glyphs_original = TextToPath.get_glyphs_with_font
+                    TextToPath.get_glyphs_with_font = glyph_memo.shared_glyphs(_glyphs_original)
                 metrics = getattr(text_module, "_get_text_metrics_with_cache", None)
                 if callable(metrics):
                     _metrics_original = metrics
@@ -581,6 +594,9 @@ def _text_layout_memo() -> Iterator[None]:
                     if _metrics_original is not None:
                         text_module._get_text_metrics_with_cache = _metrics_original
                         _metrics_original = None
+                    if _glyphs_original is not None:
+                        TextToPath.get_glyphs_with_font = _glyphs_original
+                        _glyphs_original = None
 
 
 #: Set False to render every figure on matplotlib's own path (tests compare the two).
@@ -696,12 +712,10 @@ def _png(fig: Figure) -> bytes:
     everywhere; without it the file is smaller and weasyprint can embed its pixel data in the
     PDF as it is (:func:`quadanalysis.report.render_pdf`) instead of decoding it, splitting
     off the alpha and compressing both again. A pixel that is not opaque (a transparent face)
-    is composited on white, as a viewer would show it. zlib level 1: encoding at the default
-    level was 40 % of a figure's PNG time, for files about 10 % smaller.
-
-    The RGB image is unpacked by Pillow from the canvas's RGBA buffer as it is (raw mode
-    ``RGBX``: the fourth byte skipped), the same pixels as numpy's ``rgba[..., :3]`` copied
-    to a contiguous array and handed to ``Image.fromarray``, in a tenth of the time.
+    is composited on white, as a viewer would show it. The file is written by
+    :func:`~quadanalysis.figures.png_file.rgb_png` (no row filter, zlib level
+    :data:`PNG_COMPRESSION`), three times as fast as Pillow's encoder at level 1 on these
+    figures, the files 2 % larger.
     """
     from PIL import Image
 
@@ -710,17 +724,13 @@ def _png(fig: Figure) -> bytes:
     _lay_out(fig)
     fig.savefig(io.BytesIO(), format="rgba", dpi=PNG_DPI)
     rgba = np.asarray(fig.canvas.buffer_rgba())
-    size = (rgba.shape[1], rgba.shape[0])
     if rgba[..., 3].min() < 255:
+        size = (rgba.shape[1], rgba.shape[0])
         face = Image.new("RGBA", size, "white")
         image = Image.alpha_composite(face, Image.fromarray(np.ascontiguousarray(rgba), "RGBA"))
-        image = image.convert("RGB")
-    else:
-        image = Image.frombytes("RGB", size, np.ascontiguousarray(rgba), "raw", "RGBX")
-    png = io.BytesIO()
+        rgba = np.asarray(image.convert("RGB"))
     # no text chunk (PNG_METADATA: no "Software"), the resolution as matplotlib writes it
-    image.save(png, format="png", dpi=(PNG_DPI, PNG_DPI), compress_level=PNG_COMPRESSION)
-    return png.getvalue()
+    return rgb_png(rgba, PNG_DPI, PNG_COMPRESSION)
 
 
 #: matplotlib's allowance for floating-point error when its canvas truncates a figure's size to
