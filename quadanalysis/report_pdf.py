@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
+from quadanalysis.font_subsets import kept_font_subsets
 from quadanalysis.library_lookup import libraries_from_the_loader_cache
 from quadanalysis.provenance import source_date_epoch
 
@@ -319,7 +320,7 @@ def render_pdf(html: str) -> bytes:
         document = weasyprint.HTML(string=named, base_url=None, url_fetcher=fetcher)
     else:
         document = weasyprint.HTML(string=html, base_url=None)
-    with _pinned_source_date(), _png_passthrough():
+    with _pinned_source_date(), _png_passthrough(), kept_font_subsets():
         return document.write_pdf()
 
 
@@ -392,7 +393,7 @@ class PDFLayout:
             except KeyError as missing:
                 raise StaleLayout(f"no PNG for {token}") from missing
 
-        with _pinned_source_date(), _png_passthrough(resolve):
+        with _pinned_source_date(), _png_passthrough(resolve), kept_font_subsets():
             return self._document.write_pdf()
 
 
