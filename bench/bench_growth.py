@@ -16,6 +16,9 @@ Expectations, checked here:
 
 from __future__ import annotations
 
+import math
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -39,6 +42,8 @@ QUICK_DURATIONS = (10.0, 40.0, 100.0)
 FLAT_RATIO = 1.5
 #: A fit is "linear" at R² of at least this.
 LINEAR_R2 = 0.99
+#: The least length of one timed sample of the duration sweep (s).
+SAMPLE_S = 0.05
 
 
 def osqp_iterations(mpc: MPC, replay: MPCReplay) -> float:
@@ -207,6 +212,28 @@ def _sim(name: str, duration: float):
     return go
 
 
+def _runs_per_sample(run: Callable[[], Any]) -> int:
+    """How many runs one timed sample makes so that it lasts at least :data:`SAMPLE_S`.
+
+    A compiled 10 s PID run takes about a millisecond, where one scheduler tick of a shared
+    machine is a tenth of the sample: timed alone, the line's R² measured the machine, not
+    the engine.
+    """
+    run()
+    start = time.perf_counter()
+    run()
+    return max(1, math.ceil(SAMPLE_S / max(time.perf_counter() - start, 1e-6)))
+
+
+def _repeated(run: Callable[[], Any], count: int) -> Callable[[], Any]:
+    def go() -> Any:
+        for _ in range(count):
+            out = run()
+        return out
+
+    return go
+
+
 def duration_growth(quick: bool) -> tuple[list[Row], dict[str, Any]]:
     durations = QUICK_DURATIONS if quick else DURATIONS
     repeats = 2 if quick else 5
@@ -214,21 +241,24 @@ def duration_growth(quick: bool) -> tuple[list[Row], dict[str, Any]]:
     details: dict[str, Any] = {"durations_s": list(durations)}
     for name in ("pid", "smc", "mpc"):
         label = {"pid": "PID", "smc": "SMC tanh", "mpc": "MPC"}[name]
-        fns = {str(d): _sim(name, d) for d in durations}
-        stats = measure_group(fns, repeats=repeats, warmup=1, scale=1e3, unit="ms")
+        # the same number of runs in every sample of a controller, set by its shortest run
+        count = _runs_per_sample(_sim(name, min(durations)))
+        fns = {str(d): _repeated(_sim(name, d), count) for d in durations}
+        per = dict.fromkeys(fns, float(count))
+        stats = measure_group(fns, repeats=repeats, warmup=1, per=per, scale=1e3, unit="ms")
         # one slope per repeat (the durations of a repeat were measured side by side)
         slopes = [
             line_fit(list(durations), [stats[str(d)].values[i] for d in durations])["slope"]
             for i in range(repeats)
         ]
         fit = line_fit(list(durations), [stats[str(d)].median for d in durations])
-        times = ", ".join(f"{d:g} s: {stats[str(d)].median:.0f} ms" for d in durations)
+        times = ", ".join(f"{d:g} s: {stats[str(d)].median:.2g} ms" for d in durations)
         rows.append(
             Row(
                 SECTION,
                 f"{label} sim time vs duration: slope",
                 Stats.of(slopes, "ms/sim s"),
-                note=f"intercept {fit['intercept']:.2g} ms; {times}",
+                note=f"intercept {fit['intercept']:.2g} ms; {times} (a sample: {count} runs)",
             )
         )
         rows.append(
