@@ -7,16 +7,21 @@ processes it waits for (``RUSAGE_CHILDREN``). Every file of the builds must be b
 (PASS/MISS). One more build in this process records when each stage starts (the progress
 lines the command prints on a terminal), to show where the time goes. And the floor: what
 the serial path of any build (start-up, then the PDF of the study's HTML) and the CPU spread
-over the cores leave as the least wall possible.
+over the cores leave as the least wall possible. Last, builds of the revision issue 12
+reviewed, side by side with this tree's: their ratio carries the target over to the host's
+speed of the moment (:data:`ISSUE_BASE_REVISION`).
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -26,10 +31,19 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script: bench/ is a package of the repository
     sys.path.insert(0, str(ROOT))
 
-from bench.common import Row, Section, Stats  # noqa: E402
+from bench.common import Row, Section, Stats, ratio_stats  # noqa: E402
 
 SECTION = "6 report"
 REPORT_TARGET_S = 10.0
+#: The revision whose report issue 12 reviewed (the 31-page PDF) and the time it measured for
+#: it that day ("today 17.5 s"). This machine's speed varies by half from one hour to the
+#: next (the same build's CPU 14.5-23.7 s in ten builds on 2026-12-25): a build of that
+#: revision side by side with this tree carries the 10 s target over to the host of the
+#: moment, as a ratio of the two.
+ISSUE_BASE_REVISION = "0d4aa4e"
+ISSUE_BASE_S = 17.5
+#: Interleaved rounds of the side-by-side builds (each round one build of either).
+SIDE_BY_SIDE_ROUNDS = 4
 
 
 def _script() -> str:
@@ -62,6 +76,75 @@ def timed_builds(repeats: int) -> tuple[list[float], list[float], list[dict[str,
                 return walls, cpus, outputs, (done.stderr or done.stdout).strip()[-300:]
             outputs.append(_files(out))
     return walls, cpus, outputs, ""
+
+
+def base_tree(revision: str) -> Path:
+    """The package of ``revision``, extracted (``git archive``) once into the temporary
+    directory and kept there for later runs, its bytecode written; OSError if git cannot."""
+    full = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify",
+                           f"{revision}^{{commit}}"], capture_output=True, text=True)  # fmt: skip
+    if full.returncode != 0:
+        raise OSError(f"revision {revision} is not in this clone")
+    sha = full.stdout.strip()
+    tree = Path(tempfile.gettempdir()) / f"quadanalysis-bench-base-{sha[:12]}"
+    marker = tree / ".revision"
+    if marker.is_file() and marker.read_text(encoding="utf-8") == sha:
+        return tree
+    staging = Path(tempfile.mkdtemp(prefix="quadanalysis-bench-base-"))
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", sha],
+                             capture_output=True)  # fmt: skip
+    if archive.returncode != 0:
+        raise OSError(f"git archive {revision} failed")
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as members:
+        members.extractall(staging, filter="data")
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(staging / "quadanalysis")],
+                   check=True, capture_output=True)  # fmt: skip
+    (staging / ".revision").write_text(sha, encoding="utf-8")
+    if tree.exists():
+        shutil.rmtree(tree)
+    staging.rename(tree)
+    return tree
+
+
+def _build(tree: Path) -> float:
+    """Wall time (s) of one ``python -m quadanalysis report`` of the package in ``tree``,
+    started from an empty directory, so that no other tree on the path is imported."""
+    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    env["PYTHONPATH"] = str(tree)
+    with tempfile.TemporaryDirectory(prefix="qa-bench-side-") as tmp:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "quadanalysis", "report", "--out", "report",
+                        "--quiet"], cwd=tmp, env=env, check=True, capture_output=True)  # fmt: skip
+        return time.perf_counter() - start
+
+
+def side_by_side(rounds: int) -> list[Row]:
+    """This tree's build against :data:`ISSUE_BASE_REVISION`'s, in alternating order, after
+    one build of each that is not counted (the base compiles its kernels on its first)."""
+    try:
+        base = base_tree(ISSUE_BASE_REVISION)
+    except (OSError, subprocess.CalledProcessError, tarfile.TarError) as error:
+        return [Row(SECTION, "report / the issue's base build (side by side)", None,
+                    status="n/a", note=str(error)[:200])]  # fmt: skip
+    walls: dict[str, list[float]] = {"base": [], "here": []}
+    trees = {"base": base, "here": ROOT}
+    for name in trees:
+        _build(trees[name])
+    for i in range(rounds):
+        for name in ("base", "here") if i % 2 == 0 else ("here", "base"):
+            walls[name].append(_build(trees[name]))
+    base_s, here_s = Stats.of(walls["base"], "s"), Stats.of(walls["here"], "s")
+    ratio = ratio_stats(here_s, base_s, "×")
+    limit = REPORT_TARGET_S / ISSUE_BASE_S
+    return [
+        Row(SECTION, f"side by side: the issue's base ({ISSUE_BASE_REVISION}), wall", base_s,
+            note=f"the issue measured it at {ISSUE_BASE_S:g} s"),
+        Row(SECTION, "side by side: this tree, wall", here_s),
+        Row(SECTION, "report / the issue's base build (side by side)", ratio, ("<=", limit),
+            note=f"{REPORT_TARGET_S:g} s of {ISSUE_BASE_S:g} s; on the host the issue "
+            f"measured, this tree's build would take {ratio.median * ISSUE_BASE_S:.1f} s "
+            f"(median of {rounds} interleaved rounds)"),
+    ]  # fmt: skip
 
 
 def stage_times() -> dict[str, float]:
@@ -173,6 +256,7 @@ def run(quick: bool = False) -> Section:
         slowest.sort(reverse=True)
         note = "; ".join(f"before '{step}' {gap:.1f} s" for gap, step in slowest[:4])
         rows.append(Row(SECTION, "stages (in-process build): slowest", None, note=note))
+        rows.extend(side_by_side(SIDE_BY_SIDE_ROUNDS))
     return Section("Report", rows, details)
 
 

@@ -351,3 +351,39 @@ def test_the_report_floor_adds_the_serial_stages_and_spreads_the_cpu_over_the_co
     assert check_target(serial.stats, serial.target) == "MISS"
     packing = rows["CPU of a build / 2 cores"]
     assert packing.stats.median == pytest.approx(17.0)
+
+
+def test_the_report_side_by_side_pairs_each_round_and_scales_the_target(monkeypatch, tmp_path):
+    from bench import bench_report
+
+    base = tmp_path / "base"
+    monkeypatch.setattr(bench_report, "base_tree", lambda revision: base)
+    # the uncounted first build of each, then rounds in alternating order: base 20, 18, 16
+    # and this tree 10, 12, 8 in the rounds' own order
+    walls = iter([99.0, 99.0, 20.0, 10.0, 12.0, 18.0, 16.0, 8.0])
+    order = []
+
+    def build(tree):
+        order.append("base" if tree == base else "here")
+        return next(walls)
+
+    monkeypatch.setattr(bench_report, "_build", build)
+    rows = {row.name: row for row in bench_report.side_by_side(3)}
+    assert order == ["base", "here", "base", "here", "here", "base", "base", "here"]
+    ratio = rows["report / the issue's base build (side by side)"]
+    assert ratio.stats.values == pytest.approx([0.5, 12 / 18, 0.5])
+    assert ratio.target == ("<=", pytest.approx(10.0 / 17.5))
+    assert ratio.status == "PASS"
+    assert f"{0.5 * 17.5:.1f} s" in ratio.note
+    assert rows["side by side: this tree, wall"].stats.values == (10.0, 12.0, 8.0)
+
+
+def test_the_report_side_by_side_says_why_when_the_base_is_missing(monkeypatch):
+    from bench import bench_report
+
+    def missing(revision):
+        raise OSError(f"revision {revision} is not in this clone")
+
+    monkeypatch.setattr(bench_report, "base_tree", missing)
+    (row,) = bench_report.side_by_side(2)
+    assert row.status == "n/a" and bench_report.ISSUE_BASE_REVISION in row.note
