@@ -36,7 +36,7 @@ from bench.common import Row, Section, Stats, ratio_stats  # noqa: E402
 SECTION = "6 report"
 REPORT_TARGET_S = 10.0
 #: The revision whose report issue 12 reviewed (the 31-page PDF) and the time it measured for
-#: it that day ("today 17.5 s"). This machine's speed varies by half from one hour to the
+#: it that day ("today 17.5 s"). This machine's speed varies by half from one minute to the
 #: next (the same build's CPU 14.5-23.7 s in ten builds on 2026-12-25): a build of that
 #: revision side by side with this tree carries the 10 s target over to the host of the
 #: moment, as a ratio of the two.
@@ -44,6 +44,12 @@ ISSUE_BASE_REVISION = "0d4aa4e"
 ISSUE_BASE_S = 17.5
 #: Interleaved rounds of the side-by-side builds (each round one build of either).
 SIDE_BY_SIDE_ROUNDS = 4
+
+
+def _build_environment() -> dict[str, str]:
+    """This process's environment without ``SOURCE_DATE_EPOCH``: each build stamps its own
+    commit time, as a user's does."""
+    return {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
 
 
 def _script() -> str:
@@ -61,7 +67,7 @@ def _files(directory: Path) -> dict[str, bytes]:
 def timed_builds(repeats: int) -> tuple[list[float], list[float], list[dict[str, bytes]], str]:
     """Wall (s), CPU (s) and the files of ``repeats`` builds; an error text if one failed."""
     walls, cpus, outputs = [], [], []
-    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    env = _build_environment()
     for _ in range(repeats):
         with tempfile.TemporaryDirectory(prefix="qa-bench-report-") as tmp:
             out = Path(tmp) / "report"
@@ -91,15 +97,19 @@ def base_tree(revision: str) -> Path:
     if marker.is_file() and marker.read_text(encoding="utf-8") == sha:
         return tree
     staging = Path(tempfile.mkdtemp(prefix="quadanalysis-bench-base-"))
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", sha],
-                             capture_output=True)  # fmt: skip
-    if archive.returncode != 0:
-        raise OSError(f"git archive {revision} failed")
-    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as members:
-        members.extractall(staging, filter="data")
-    subprocess.run([sys.executable, "-m", "compileall", "-q", str(staging / "quadanalysis")],
-                   check=True, capture_output=True)  # fmt: skip
-    (staging / ".revision").write_text(sha, encoding="utf-8")
+    try:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", sha],
+                                 capture_output=True)  # fmt: skip
+        if archive.returncode != 0:
+            raise OSError(f"git archive {revision} failed")
+        with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as members:
+            members.extractall(staging, filter="data")
+        compile_package = [sys.executable, "-m", "compileall", "-q", str(staging / "quadanalysis")]
+        subprocess.run(compile_package, check=True, capture_output=True)
+        (staging / ".revision").write_text(sha, encoding="utf-8")
+    except BaseException:  # no half-extracted tree left in the temporary directory
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     if tree.exists():
         shutil.rmtree(tree)
     staging.rename(tree)
@@ -109,7 +119,7 @@ def base_tree(revision: str) -> Path:
 def _build(tree: Path) -> float:
     """Wall time (s) of one ``python -m quadanalysis report`` of the package in ``tree``,
     started from an empty directory, so that no other tree on the path is imported."""
-    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    env = _build_environment()
     env["PYTHONPATH"] = str(tree)
     with tempfile.TemporaryDirectory(prefix="qa-bench-side-") as tmp:
         start = time.perf_counter()
@@ -121,18 +131,20 @@ def _build(tree: Path) -> float:
 def side_by_side(rounds: int) -> list[Row]:
     """This tree's build against :data:`ISSUE_BASE_REVISION`'s, in alternating order, after
     one build of each that is not counted (the base compiles its kernels on its first)."""
-    try:
-        base = base_tree(ISSUE_BASE_REVISION)
-    except (OSError, subprocess.CalledProcessError, tarfile.TarError) as error:
-        return [Row(SECTION, "report / the issue's base build (side by side)", None,
-                    status="n/a", note=str(error)[:200])]  # fmt: skip
     walls: dict[str, list[float]] = {"base": [], "here": []}
-    trees = {"base": base, "here": ROOT}
-    for name in trees:
-        _build(trees[name])
-    for i in range(rounds):
-        for name in ("base", "here") if i % 2 == 0 else ("here", "base"):
-            walls[name].append(_build(trees[name]))
+    try:
+        trees = {"base": base_tree(ISSUE_BASE_REVISION), "here": ROOT}
+        for name in trees:
+            _build(trees[name])
+        for i in range(rounds):
+            for name in ("base", "here") if i % 2 == 0 else ("here", "base"):
+                walls[name].append(_build(trees[name]))
+    except (OSError, tarfile.TarError, subprocess.CalledProcessError) as error:
+        # a build that failed says how it ended (the tail of its stderr)
+        stderr = getattr(error, "stderr", None)
+        said = stderr.decode(errors="replace").strip() if isinstance(stderr, bytes) else ""
+        return [Row(SECTION, "report / the issue's base build (side by side)", None,
+                    status="n/a", note=said[-200:] if said else str(error)[:200])]  # fmt: skip
     base_s, here_s = Stats.of(walls["base"], "s"), Stats.of(walls["here"], "s")
     ratio = ratio_stats(here_s, base_s, "×")
     limit = REPORT_TARGET_S / ISSUE_BASE_S
@@ -188,7 +200,7 @@ def floor_times(html: bytes, repeats: int) -> dict[str, list[float]]:
     ``report.html``): weasyprint's layout and writing. The PDF needs the study's numbers in
     its HTML, so these two stages follow each other in any build."""
     times: dict[str, list[float]] = {"import_report": [], "import_pdf": [], "pdf": []}
-    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    env = _build_environment()
     env.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the command runs
     with tempfile.TemporaryDirectory(prefix="qa-bench-floor-") as tmp:
         path = Path(tmp) / "report.html"

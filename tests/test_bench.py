@@ -387,3 +387,18 @@ def test_the_report_side_by_side_says_why_when_the_base_is_missing(monkeypatch):
     monkeypatch.setattr(bench_report, "base_tree", missing)
     (row,) = bench_report.side_by_side(2)
     assert row.status == "n/a" and bench_report.ISSUE_BASE_REVISION in row.note
+
+
+def test_the_report_side_by_side_reports_a_failed_build_with_its_stderr(monkeypatch, tmp_path):
+    import subprocess
+
+    from bench import bench_report
+
+    monkeypatch.setattr(bench_report, "base_tree", lambda revision: tmp_path)
+
+    def failing(tree):
+        raise subprocess.CalledProcessError(2, ["python"], stderr=b"config: bad value\n")
+
+    monkeypatch.setattr(bench_report, "_build", failing)
+    (row,) = bench_report.side_by_side(2)
+    assert row.status == "n/a" and row.note == "config: bad value"
