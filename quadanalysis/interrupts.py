@@ -495,6 +495,26 @@ def start_process_pool(
     return pool
 
 
+def _end_the_results_pipe(pool: Any) -> None:
+    """Close this process's copy of the writing end of ``pool``'s results pipe, its workers
+    ended.
+
+    A worker ended while it wrote a result leaves the pool's manager thread reading the rest
+    of that message for ever: the workers' ends are closed, but this process keeps a writing
+    end of its own (it never writes there), so the read sees no end of file. The thread is
+    not a daemon, and the interpreter's exit joins it: the command printed its line and then
+    hung (the report's SIGTERM test, about one fresh-clone suite in four). With this end
+    closed, the read ends, the thread finds the pool broken and returns.
+    """
+    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+    if writer is None:
+        return
+    try:
+        writer.close()
+    except OSError:  # pragma: no cover - already closed
+        pass
+
+
 def stop_workers(pool: Any, timeout: float = 2.0) -> None:
     """End the worker processes of a ``ProcessPoolExecutor`` now (SIGTERM, then SIGKILL).
 
@@ -520,6 +540,8 @@ def stop_workers(pool: Any, timeout: float = 2.0) -> None:
                 process.join(timeout)
         except (OSError, ValueError, AttributeError, AssertionError):
             pass
+    if processes:
+        _end_the_results_pipe(pool)
     try:
         pool.shutdown(wait=False, cancel_futures=True)
     except Exception:  # pragma: no cover - a broken pool is being discarded anyway

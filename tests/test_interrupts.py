@@ -274,3 +274,38 @@ def test_the_work_an_interrupt_cut_short_is_not_finalized_after_the_command_s_li
     cli._INTERRUPTED_WORK.clear()  # what the exit does
     gc.collect()
     assert capfd.readouterr().err == "finalized\n"
+
+
+_HALF_WRITTEN_RESULT = r"""
+import concurrent.futures, gc, multiprocessing, struct, time
+from quadanalysis.interrupts import stop_workers
+
+def half_written():
+    from multiprocessing.queues import SimpleQueue
+    (queue,) = [o for o in gc.get_objects() if type(o) is SimpleQueue and o._writer.writable]
+    # the length of a 1 MB result, then only the start of it: a worker ended mid-write
+    queue._writer._send(struct.pack("!i", 1_000_000) + b"x" * 1000)
+    time.sleep(60)
+
+if __name__ == "__main__":
+    pool = concurrent.futures.ProcessPoolExecutor(
+        1, mp_context=multiprocessing.get_context("forkserver"))
+    pool.submit(half_written)
+    time.sleep(2)  # the manager thread is reading the rest of the message by now
+    stop_workers(pool)
+    print("stopped", flush=True)
+"""
+
+
+def test_a_worker_stopped_while_it_wrote_a_result_does_not_hold_up_the_exit(tmp_path):
+    # The pool's manager thread, left reading the rest of a half-written result, is joined
+    # as the interpreter exits: the process hung there for ever after its work was done.
+    import subprocess
+
+    script = tmp_path / "half_written.py"
+    script.write_text(_HALF_WRITTEN_RESULT)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=30)  # fmt: skip
+    assert done.returncode == 0 and done.stdout == "stopped\n"
+    assert done.stderr == ""
