@@ -624,11 +624,16 @@ def test_the_readme_shows_every_option_and_listing() -> None:
 
 
 _BLAS_PROBE = (
-    "import os, sys\n"
+    "import os, sys, threading\n"
     "from quadanalysis.cli import main\n"
     "status = main(['list', 'presets'])\n"
     "import numpy\n"
     "numpy.dot(numpy.ones((64, 64)), numpy.ones((64, 64)))  # the BLAS loaded and used\n"
+    "# the command's signal watcher, which its end waits for only 1 s, may still be leaving\n"
+    "# on a loaded machine: the count is of the threads that are not Python's\n"
+    "for thread in threading.enumerate():\n"
+    "    if thread is not threading.main_thread():\n"
+    "        thread.join(30)\n"
     "tasks = len(os.listdir('/proc/self/task')) if os.path.isdir('/proc/self/task') else -1\n"
     "print(os.environ.get('OPENBLAS_NUM_THREADS'), tasks, file=sys.stderr)\n"
 )
