@@ -843,8 +843,19 @@ def run() -> NoReturn:
     status = main()
     if not _flush_output():
         status = EXIT_BROKEN_PIPE
+    if _INTERRUPTED_WORK:
+        # The interrupt's one line is printed: the work it cut short, kept alive until now
+        # (_keep_the_interrupted_work), is released as the interpreter exits, and a finalizer
+        # of it that fails then (a suspended generator closed half-way) printed its traceback
+        # after the line.
+        sys.unraisablehook = _ignore_at_the_interrupted_exit
     _leave_to_the_system()
     sys.exit(status)
+
+
+def _ignore_at_the_interrupted_exit(unraisable: Any) -> None:
+    """``sys.unraisablehook`` of a program an interrupt ended (:func:`run`): nothing more is
+    printed."""
 
 
 def _flush_output() -> bool:

@@ -760,3 +760,39 @@ def test_the_program_reports_a_pipe_closed_at_its_last_flush(monkeypatch):
     finally:
         gc.unfreeze()
     assert ended.value.code == cli.EXIT_BROKEN_PIPE
+
+
+_INTERRUPTED_WITH_A_SUSPENDED_GENERATOR = """
+import signal
+import quadanalysis.cli as cli
+from quadanalysis.interrupts import Interrupted
+
+def parse():
+    try:
+        yield 1
+        yield 2
+    finally:
+        raise RuntimeError("closed half-way")
+
+def interrupted(argv):
+    work = parse()
+    next(work)  # suspended, alive in this frame when the interrupt comes
+    raise Interrupted(signal.SIGTERM)
+
+cli._run = interrupted
+cli.run()
+"""
+
+
+def test_a_finalizer_of_the_interrupted_work_prints_nothing_after_the_line(tmp_path):
+    # The interrupt's frames are released as the interpreter exits; a generator they held,
+    # closed then, raised in its clean-up and printed a traceback after the command's line.
+    import os
+
+    script = tmp_path / "interrupted.py"
+    script.write_text(_INTERRUPTED_WITH_A_SUSPENDED_GENERATOR)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=60)  # fmt: skip
+    assert done.returncode == 143
+    assert done.stderr == "quadanalysis: interrupted by SIGTERM\n"
