@@ -787,12 +787,8 @@ cli.run()
 def test_a_finalizer_of_the_interrupted_work_prints_nothing_after_the_line(tmp_path):
     # The interrupt's frames are released as the interpreter exits; a generator they held,
     # closed then, raised in its clean-up and printed a traceback after the command's line.
-    import os
+    from script_runs import run_script
 
-    script = tmp_path / "interrupted.py"
-    script.write_text(_INTERRUPTED_WITH_A_SUSPENDED_GENERATOR)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          env=env, timeout=60)  # fmt: skip
+    done = run_script(tmp_path, _INTERRUPTED_WITH_A_SUSPENDED_GENERATOR, timeout=60)
     assert done.returncode == 143
     assert done.stderr == "quadanalysis: interrupted by SIGTERM\n"

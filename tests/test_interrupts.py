@@ -300,12 +300,8 @@ if __name__ == "__main__":
 def test_a_worker_stopped_while_it_wrote_a_result_does_not_hold_up_the_exit(tmp_path):
     # The pool's manager thread, left reading the rest of a half-written result, is joined
     # as the interpreter exits: the process hung there for ever after its work was done.
-    import subprocess
+    from script_runs import run_script
 
-    script = tmp_path / "half_written.py"
-    script.write_text(_HALF_WRITTEN_RESULT)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          env=env, timeout=30)  # fmt: skip
+    done = run_script(tmp_path, _HALF_WRITTEN_RESULT, timeout=30)
     assert done.returncode == 0 and done.stdout == "stopped\n"
     assert done.stderr == ""
